@@ -1,0 +1,119 @@
+"""Small input checks shared by the worlds, the data containers and the model builders.
+
+Each check raises the given :mod:`pm_birl.errors` class with a message that names the
+argument, the offending value (or first offending index) and the expected form.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+from pm_birl.errors import ParameterError, PMBirlError
+
+__all__ = [
+    "as_finite_float_array",
+    "as_index_array",
+    "check_discount",
+    "check_positive",
+    "check_fraction",
+]
+
+
+def _first_index(mask: np.ndarray) -> tuple[int, ...]:
+    return tuple(int(i) for i in np.argwhere(mask)[0])
+
+
+def as_finite_float_array(
+    name: str,
+    value,
+    *,
+    ndim: int | tuple[int, ...] | None = None,
+    error: type[PMBirlError] = PMBirlError,
+) -> np.ndarray:
+    """Return ``value`` as a float64 array, refusing NaN, infinity and a wrong rank."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise error(f"`{name}` must be an array of real numbers, got {value!r:.80}") from exc
+    if ndim is not None:
+        allowed = (ndim,) if isinstance(ndim, int) else ndim
+        if arr.ndim not in allowed:
+            forms = " or ".join(f"{d}-D" for d in allowed)
+            raise error(f"`{name}` must be a {forms} array, got shape {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        idx = _first_index(bad)
+        raise error(
+            f"`{name}` must be finite, but {name}{list(idx)} = {arr[idx]} "
+            f"({int(bad.sum())} non-finite entries)"
+        )
+    return np.ascontiguousarray(arr)
+
+
+def as_index_array(
+    name: str,
+    value,
+    *,
+    upper: int,
+    error: type[PMBirlError] = PMBirlError,
+    what: str = "index",
+) -> np.ndarray:
+    """Return ``value`` as a 1-D int64 array of indices in ``[0, upper)``.
+
+    Floats that are whole numbers are refused too: an index must be given as an integer
+    array, so that a silently truncated ``2.7`` can never become state ``2``.
+    """
+    arr = np.asarray(value)
+    if arr.ndim != 1:
+        raise error(f"`{name}` must be a 1-D array of {what}s, got shape {arr.shape}")
+    if arr.size and not np.issubdtype(arr.dtype, np.integer):
+        if arr.dtype == object and all(isinstance(v, numbers.Integral) for v in arr.tolist()):
+            arr = arr.astype(np.int64)
+        else:
+            raise error(
+                f"`{name}` must hold integer {what}s, got dtype {arr.dtype} "
+                f"(first value {arr.ravel()[0]!r})"
+            )
+    arr = arr.astype(np.int64, copy=False)
+    bad = (arr < 0) | (arr >= upper)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise error(f"`{name}`[{i}] = {int(arr[i])} is out of range: expected 0 <= {what} < {upper}")
+    return np.ascontiguousarray(arr)
+
+
+def check_discount(value, *, error: type[PMBirlError] = PMBirlError) -> float:
+    """Return ``value`` as a float discount, refusing anything outside ``[0, 1)``."""
+    try:
+        d = float(value)
+    except (TypeError, ValueError) as exc:
+        raise error(f"`discount` must be a number in [0, 1), got {value!r}") from exc
+    if not (0.0 <= d < 1.0):
+        raise error(f"`discount` must lie in [0, 1), got {value!r}")
+    return d
+
+
+def check_positive(name: str, value, *, error: type[PMBirlError] = ParameterError) -> float:
+    """Return ``value`` as a float, refusing anything that is not finite and > 0."""
+    if isinstance(value, bool):
+        raise error(f"`{name}` must be a positive number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise error(f"`{name}` must be a positive number, got {value!r}") from exc
+    if not np.isfinite(v) or v <= 0:
+        raise error(f"`{name}` must be a finite number > 0, got {value!r}")
+    return v
+
+
+def check_fraction(name: str, value, *, error: type[PMBirlError] = ParameterError) -> float:
+    """Return ``value`` as a float in ``(0, 1]``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise error(f"`{name}` must be a number in (0, 1], got {value!r}") from exc
+    if not (0.0 < v <= 1.0):
+        raise error(f"`{name}` must lie in (0, 1], got {value!r}")
+    return v

@@ -1,0 +1,297 @@
+"""The controller-graph planner: value and policy iteration, policy evaluation, successor features.
+
+Every function takes a world (anything with a ``.mdp`` attribute, such as
+:class:`~pm_birl.ControllerGraph` or :class:`~pm_birl.GridWorld`) or a
+:class:`~pm_birl.mdp.CompiledMDP`, and linear reward weights ``w`` of shape ``(K,)``
+(``R[s, a] = features[s, a] @ w``). The work is done by the numba kernels in
+:mod:`pm_birl.planning.kernels` on the sparse transition arrays; no ``S x S`` matrix is
+built unless ``S <= dense_max_states``.
+
+Returned arrays follow the conventions of :mod:`pm_birl.planning.kernels`:
+``Q[s, a]`` is ``-inf`` for unavailable actions and 0 in terminal states.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from pm_birl._validation import as_finite_float_array, as_index_array
+from pm_birl.errors import ParameterError, WorldError
+from pm_birl.mdp import CompiledMDP
+from pm_birl.planning import kernels
+
+__all__ = [
+    "DENSE_MAX_STATES",
+    "PlanResult",
+    "as_mdp",
+    "optimal_q",
+    "optimal_policy",
+    "value_iteration",
+    "policy_iteration",
+    "policy_evaluation",
+    "successor_features",
+    "boltzmann_policy",
+    "uniform_policy",
+]
+
+#: Worlds with at most this many states are evaluated by a dense LU solve; larger ones by
+#: Gauss-Seidel sweeps over the sparse arrays. Around 200 states the two cost the same.
+DENSE_MAX_STATES = 256
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Result of a planner call.
+
+    Attributes
+    ----------
+    Q : ndarray, shape (S, A)
+        Optimal action values ``Q*[s, a]``.
+    V : ndarray, shape (S,)
+        Optimal state values ``V*[s] = max_a Q*[s, a]``.
+    policy : ndarray of int64, shape (S,)
+        A greedy optimal policy, ``policy[s] = argmax_a Q*[s, a]``.
+    n_iter : int
+        Sweeps (value iteration) or improvement steps (policy iteration).
+    psi : ndarray, shape (S, A, K), or None
+        Successor features of ``policy`` (policy iteration only).
+    """
+
+    Q: np.ndarray
+    V: np.ndarray
+    policy: np.ndarray
+    n_iter: int
+    psi: np.ndarray | None = None
+
+
+def as_mdp(world) -> CompiledMDP:
+    """Return the :class:`CompiledMDP` of ``world`` (a world or already a CompiledMDP)."""
+    if isinstance(world, CompiledMDP):
+        return world
+    mdp = getattr(world, "mdp", None)
+    if isinstance(mdp, CompiledMDP):
+        return mdp
+    raise TypeError(
+        f"`world` must be a pm_birl world (ControllerGraph, GridWorld) or a CompiledMDP, "
+        f"got {type(world).__name__}"
+    )
+
+
+def _weights(mdp: CompiledMDP, w) -> np.ndarray:
+    w = as_finite_float_array("w", w, ndim=1, error=ParameterError)
+    if w.shape[0] != mdp.n_features:
+        raise ParameterError(
+            f"`w` must have shape ({mdp.n_features},), one weight per feature "
+            f"{list(mdp.feature_names)}, got shape {w.shape}"
+        )
+    return w
+
+
+def _policy(mdp: CompiledMDP, policy) -> np.ndarray:
+    pi = as_index_array("policy", policy, upper=mdp.n_actions, error=WorldError, what="action")
+    if pi.shape[0] != mdp.n_states:
+        raise WorldError(f"`policy` must have shape ({mdp.n_states},), got {pi.shape}")
+    live = ~mdp.terminal
+    bad = live & ~mdp.action_mask[np.arange(mdp.n_states), pi]
+    if bad.any():
+        s = int(np.flatnonzero(bad)[0])
+        raise WorldError(f"`policy`[{s}] = {int(pi[s])} is not an available action in state {s}")
+    return pi
+
+
+def _check_tol(tol: float) -> float:
+    tol = float(tol)
+    if not (tol > 0 and np.isfinite(tol)):
+        raise ParameterError(f"`tol` must be a finite number > 0, got {tol!r}")
+    return tol
+
+
+def value_iteration(world, w, *, tol: float = 1e-10, max_iter: int = 1_000_000) -> PlanResult:
+    """Value iteration to ``||V - V*||_inf <= tol``.
+
+    Parameters
+    ----------
+    world : world or CompiledMDP
+    w : array_like, shape (K,)
+        Reward weights.
+    tol : float
+        Bound on the sup-norm error of ``V`` (from the contraction bound
+        ``||V_{n+1} - V*|| <= gamma / (1 - gamma) ||V_{n+1} - V_n||``).
+    max_iter : int
+        Maximum number of sweeps.
+    """
+    mdp = as_mdp(world)
+    w = _weights(mdp, w)
+    tol = _check_tol(tol)
+    R = mdp.features @ w
+    V, Q, n = kernels.value_iteration(
+        mdp.indptr, mdp.indices, mdp.probs, R, mdp.action_mask, mdp.terminal, mdp.discount,
+        tol, int(max_iter), np.zeros(mdp.n_states),
+    )  # fmt: skip
+    pi = kernels.greedy(Q, mdp.action_mask, mdp.terminal)
+    return PlanResult(Q=Q, V=V, policy=pi, n_iter=int(n))
+
+
+def policy_iteration(
+    world,
+    w,
+    *,
+    policy=None,
+    tol: float = 1e-10,
+    dense_max_states: int = DENSE_MAX_STATES,
+    max_iter: int = 1_000_000,
+    max_policy_iter: int = 10_000,
+) -> PlanResult:
+    """Policy iteration with exact (or ``tol``-accurate) evaluation, warm-started from ``policy``.
+
+    Parameters
+    ----------
+    world : world or CompiledMDP
+    w : array_like, shape (K,)
+        Reward weights.
+    policy : array_like of int, shape (S,), optional
+        Starting policy; the first available action of each state by default.
+    tol : float
+        Tolerance of the iterative evaluation used when ``S > dense_max_states``.
+    dense_max_states : int
+        Largest ``S`` solved with a dense LU factorisation.
+
+    Returns
+    -------
+    PlanResult
+        With ``psi``, the successor features of the returned optimal policy.
+    """
+    mdp = as_mdp(world)
+    w = _weights(mdp, w)
+    tol = _check_tol(tol)
+    pi0 = np.zeros(mdp.n_states, dtype=np.int64) if policy is None else _policy(mdp, policy)
+    pi, psi, Q, n = kernels.policy_iteration(
+        w, pi0, mdp.indptr, mdp.indices, mdp.probs, mdp.features, mdp.action_mask, mdp.terminal,
+        mdp.discount, int(dense_max_states), tol, int(max_iter), int(max_policy_iter),
+    )  # fmt: skip
+    V = np.where(mdp.terminal, 0.0, Q[np.arange(mdp.n_states), pi])
+    return PlanResult(Q=Q, V=V, policy=pi, n_iter=int(n), psi=psi)
+
+
+def optimal_q(world, w, *, method: str = "auto", tol: float = 1e-10) -> np.ndarray:
+    """Optimal action values ``Q*[s, a]`` of the reward ``features @ w``.
+
+    Parameters
+    ----------
+    world : world or CompiledMDP
+    w : array_like, shape (K,)
+    method : {"auto", "policy_iteration", "value_iteration"}
+        ``"auto"`` uses policy iteration with an exact dense solve for small worlds and
+        value iteration on the sparse arrays for worlds of more than
+        :data:`DENSE_MAX_STATES` states.
+    tol : float
+        Sup-norm tolerance of the iterative solvers.
+
+    Returns
+    -------
+    ndarray, shape (S, A)
+    """
+    mdp = as_mdp(world)
+    methods = ("auto", "policy_iteration", "value_iteration")
+    if method not in methods:
+        raise ParameterError(f"`method` must be one of {methods}, got {method!r}")
+    if method == "auto":
+        method = "policy_iteration" if mdp.n_states <= DENSE_MAX_STATES else "value_iteration"
+    if method == "policy_iteration":
+        return policy_iteration(mdp, w, tol=tol).Q
+    return value_iteration(mdp, w, tol=tol).Q
+
+
+def optimal_policy(world, w, **kwargs) -> np.ndarray:
+    """A greedy optimal policy ``pi[s]`` of the reward ``features @ w``; see :func:`optimal_q`."""
+    mdp = as_mdp(world)
+    return kernels.greedy(optimal_q(mdp, w, **kwargs), mdp.action_mask, mdp.terminal)
+
+
+def successor_features(
+    world, policy, *, tol: float = 1e-12, dense_max_states: int = DENSE_MAX_STATES
+) -> np.ndarray:
+    """Successor features ``psi[s, a, k]`` of a deterministic ``policy`` (shape ``(S,)``).
+
+    ``Q^pi = psi @ w`` for every ``w``; ``psi`` is 0 for unavailable pairs and terminal states.
+    """
+    mdp = as_mdp(world)
+    pi = _policy(mdp, policy)
+    tol = _check_tol(tol)
+    return kernels.successor_features(
+        pi, mdp.indptr, mdp.indices, mdp.probs, mdp.features, mdp.action_mask, mdp.terminal,
+        mdp.discount, int(dense_max_states), tol, 1_000_000,
+    )  # fmt: skip
+
+
+def _stochastic_transitions(mdp: CompiledMDP, probs: np.ndarray) -> sp.csr_array:
+    S, A = mdp.n_states, mdp.n_actions
+    weights = np.where(mdp.terminal[:, None], 0.0, probs).ravel()
+    rows = np.repeat(np.arange(S * A), np.diff(mdp.indptr)) // A
+    vals = mdp.probs * np.repeat(weights, np.diff(mdp.indptr))
+    return sp.csr_array((vals, (rows, mdp.indices)), shape=(S, S))
+
+
+def policy_evaluation(world, policy, w) -> np.ndarray:
+    """Exact value ``V^pi[s]`` of a policy under the reward ``features @ w``.
+
+    Parameters
+    ----------
+    world : world or CompiledMDP
+    policy : array_like
+        Deterministic, shape ``(S,)`` of action indices, or stochastic, shape ``(S, A)``
+        of probabilities over the available actions (rows summing to 1).
+    w : array_like, shape (K,)
+
+    Returns
+    -------
+    ndarray, shape (S,)
+        Solved by a sparse direct solve of ``(I - gamma P_pi) V = r_pi``.
+    """
+    mdp = as_mdp(world)
+    w = _weights(mdp, w)
+    S, A = mdp.n_states, mdp.n_actions
+    arr = np.asarray(policy)
+    if arr.ndim == 1:
+        pi = _policy(mdp, arr)
+        probs = np.zeros((S, A))
+        probs[np.arange(S), pi] = 1.0
+    else:
+        probs = as_finite_float_array("policy", arr, ndim=2, error=WorldError)
+        if probs.shape != (S, A):
+            raise WorldError(f"a stochastic `policy` must have shape (S, A) = {(S, A)}, got {probs.shape}")
+        if (probs < 0).any() or (probs[~mdp.action_mask] != 0).any():
+            raise WorldError("a stochastic `policy` must be >= 0 and 0 on unavailable actions")
+        live = ~mdp.terminal
+        if not np.allclose(probs[live].sum(axis=1), 1.0, atol=1e-9):
+            s = int(np.flatnonzero(live & ~np.isclose(probs.sum(axis=1), 1.0, atol=1e-9))[0])
+            raise WorldError(f"stochastic `policy`[{s}] sums to {probs[s].sum()}, expected 1")
+    R = np.where(mdp.action_mask, mdp.features @ w, 0.0)
+    r_pi = np.where(mdp.terminal, 0.0, (probs * R).sum(axis=1))
+    P_pi = _stochastic_transitions(mdp, probs)
+    M = sp.identity(S, format="csc") - mdp.discount * P_pi.tocsc()
+    return np.asarray(spla.spsolve(M, r_pi), dtype=np.float64).reshape(S)
+
+
+def boltzmann_policy(Q, beta: float, action_mask=None) -> np.ndarray:
+    """Boltzmann (softmax) policy ``pi[s, a] ∝ exp(beta * Q[s, a])`` over available actions."""
+    Q = np.asarray(Q, dtype=np.float64)
+    if not (np.isfinite(beta) and beta > 0):
+        raise ParameterError(f"`beta` must be a finite number > 0, got {beta!r}")
+    mask = np.isfinite(Q) if action_mask is None else np.asarray(action_mask, dtype=bool)
+    z = np.where(mask, beta * np.where(mask, Q, 0.0), -np.inf)
+    z = z - z.max(axis=1, keepdims=True)
+    p = np.exp(z)
+    return p / p.sum(axis=1, keepdims=True)
+
+
+def uniform_policy(world) -> np.ndarray:
+    """The uniform random policy over the available actions, shape ``(S, A)``."""
+    mdp = as_mdp(world)
+    m = mdp.action_mask.astype(np.float64)
+    n = m.sum(axis=1, keepdims=True)
+    return np.divide(m, n, out=np.zeros_like(m), where=n > 0)
