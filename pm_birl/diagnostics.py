@@ -1,0 +1,378 @@
+"""Convergence diagnostics of a posterior sample, summarised into one pass/fail verdict.
+
+:func:`diagnose` takes the :class:`xarray.DataTree` that :func:`pymc.sample` returns
+(PyMC 6: groups ``posterior``, ``sample_stats``, ...) and reduces the ArviZ 1.x
+diagnostics (:func:`arviz_stats.rhat`, :func:`arviz_stats.ess`) over every element of the
+chosen variables to the worst values, the number of divergent transitions and the
+verdict ``ok``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from typing import Any
+
+import arviz_stats as azs
+import numpy as np
+import xarray as xr
+
+from pm_birl._validation import check_positive
+from pm_birl.errors import ParameterError
+
+__all__ = ["Diagnosis", "diagnose", "TAIL_PROB"]
+
+#: Quantiles of the tail ESS: ``min(ESS(q_0.05), ESS(q_0.95))`` (Vehtari et al., 2021).
+#: ArviZ 1.3's default for ``method="tail"`` is ``rcParams["stats.ci_prob"]`` (0.89,
+#: i.e. the 5.5% and 94.5% quantiles), so it is passed explicitly.
+TAIL_PROB = (0.05, 0.95)
+
+_SAMPLE_DIMS = ("chain", "draw")
+
+
+@dataclass(frozen=True, repr=False)
+class Diagnosis:
+    """Worst-case convergence diagnostics of a posterior sample; see :func:`diagnose`.
+
+    Attributes
+    ----------
+    rhat_max : float
+        Largest rank-normalised split R-hat over all elements of the variables; NaN when
+        it is undefined for some element (ArviZ needs at least 2 chains of 4 draws).
+    ess_bulk_min : float
+        Smallest bulk effective sample size.
+    ess_tail_min : float
+        Smallest tail effective sample size (quantiles :data:`TAIL_PROB`).
+    divergences : int
+        Divergent transitions, summed over chains (``sample_stats["diverging"]``); 0
+        when that statistic is absent, see ``has_divergence_stat``.
+    n_chains : int
+        Number of chains.
+    n_draws : int
+        Draws per chain.
+    ok : bool
+        ``rhat_max < rhat_threshold`` and both ESS ``>= ess_threshold`` and no
+        divergences. False when a diagnostic is NaN.
+    has_divergence_stat : bool
+        Whether ``sample_stats["diverging"]`` exists (False for example for MAP or
+        variational results, whose ``divergences`` is then reported as 0).
+    rhat_threshold : float
+        The ``rhat_max`` argument of :func:`diagnose`.
+    ess_threshold : float
+        The ``ess_min`` argument of :func:`diagnose`.
+    var_names : tuple of str
+        Variables that were diagnosed.
+    rhat_worst, ess_bulk_worst, ess_tail_worst : str or None
+        Element where each extreme occurs, e.g. ``"w[goal]"``; None when undefined.
+    n_constant : int
+        Elements whose draws are all equal (for example a Deterministic fixed at 0);
+        their R-hat and ESS are meaningless and they are left out of every extreme.
+    """
+
+    rhat_max: float
+    ess_bulk_min: float
+    ess_tail_min: float
+    divergences: int
+    n_chains: int
+    n_draws: int
+    ok: bool
+    has_divergence_stat: bool = True
+    rhat_threshold: float = 1.01
+    ess_threshold: float = 400.0
+    var_names: tuple[str, ...] = ()
+    rhat_worst: str | None = None
+    ess_bulk_worst: str | None = None
+    ess_tail_worst: str | None = None
+    n_constant: int = 0
+
+    @property
+    def failures(self) -> tuple[str, ...]:
+        """One line per failed check; empty when ``ok``."""
+        out = []
+        if not self.rhat_max < self.rhat_threshold:
+            out.append(f"R-hat max {_fmt(self.rhat_max)} is not < {self.rhat_threshold:g}")
+        if not self.ess_bulk_min >= self.ess_threshold:
+            out.append(f"bulk ESS min {_fmt(self.ess_bulk_min)} is < {self.ess_threshold:g}")
+        if not self.ess_tail_min >= self.ess_threshold:
+            out.append(f"tail ESS min {_fmt(self.ess_tail_min)} is < {self.ess_threshold:g}")
+        if self.divergences > 0:
+            out.append(f"{self.divergences} divergent transitions")
+        return tuple(out)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as JSON-ready Python scalars (NaN becomes None), plus ``failures``."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, tuple):
+                v = list(v)
+            elif isinstance(v, float) and math.isnan(v):
+                v = None
+            out[f.name] = v
+        out["failures"] = list(self.failures)
+        return out
+
+    def __repr__(self) -> str:
+        def row(label, value, worst, passed, rule):
+            where = f"  at {worst}" if worst else ""
+            mark = "ok  " if passed else "FAIL"
+            return f"  {mark} {label:<13} {value:>10}{where}  ({rule})"
+
+        verdict = "ok" if self.ok else "FAILED"
+        chains = "chain" if self.n_chains == 1 else "chains"
+        head = (
+            f"Diagnosis: {verdict} -- {self.n_chains} {chains} x {self.n_draws} draws, "
+            f"variables {list(self.var_names)}"
+        )
+        lines = [
+            head,
+            row(
+                "R-hat max",
+                _fmt(self.rhat_max),
+                self.rhat_worst,
+                self.rhat_max < self.rhat_threshold,
+                f"must be < {self.rhat_threshold:g}"
+                + (
+                    "; undefined: needs >= 2 chains of >= 4 draws"
+                    if math.isnan(self.rhat_max)
+                    else ""
+                ),
+            ),
+            row(
+                "ESS bulk min",
+                _fmt(self.ess_bulk_min),
+                self.ess_bulk_worst,
+                self.ess_bulk_min >= self.ess_threshold,
+                f"must be >= {self.ess_threshold:g}",
+            ),
+            row(
+                "ESS tail min",
+                _fmt(self.ess_tail_min),
+                self.ess_tail_worst,
+                self.ess_tail_min >= self.ess_threshold,
+                f"must be >= {self.ess_threshold:g}",
+            ),
+        ]
+        if self.has_divergence_stat:
+            lines.append(
+                row("divergences", str(self.divergences), None, self.divergences == 0, "must be 0")
+            )
+        else:
+            lines.append(
+                row(
+                    "divergences",
+                    "n/a",
+                    None,
+                    True,
+                    "no sample_stats 'diverging' (e.g. MAP/VI); counted as 0",
+                )
+            )
+        if self.n_constant:
+            lines.append(f"  note: {self.n_constant} constant elements were left out")
+        return "\n".join(lines)
+
+    __str__ = __repr__
+
+
+def _fmt(x: float) -> str:
+    if math.isnan(x):
+        return "nan"
+    return f"{x:.4f}" if abs(x) < 10 else f"{x:.1f}"
+
+
+def _label(da: xr.DataArray, flat_index: int) -> str:
+    name = str(da.name)
+    if da.ndim == 0:
+        return name
+    idx = np.unravel_index(flat_index, da.shape)
+    parts = []
+    for dim, i in zip(da.dims, idx, strict=True):
+        parts.append(str(da[dim].values[i]) if dim in da.coords else str(int(i)))
+    return f"{name}[{', '.join(parts)}]"
+
+
+def _constant(post: xr.Dataset) -> dict[str, xr.DataArray]:
+    """Per variable, a mask of the elements whose draws are all equal."""
+    out = {}
+    for name in post.data_vars:
+        da = post[name]
+        out[str(name)] = da.max(dim=_SAMPLE_DIMS) == da.min(dim=_SAMPLE_DIMS)
+    return out
+
+
+def _extreme(
+    ds: xr.Dataset, constant: dict[str, xr.DataArray], *, largest: bool
+) -> tuple[float, str | None]:
+    """Worst value over the non-constant elements of every variable, and its label.
+
+    NaN propagates: a NaN diagnostic of any non-constant element is the result (and
+    fails its check), labelled with the first such element.
+    """
+    best, where = -math.inf if largest else math.inf, None
+    for name in ds.data_vars:
+        keep = ~constant[str(name)]
+        da = ds[name].transpose(*keep.dims)
+        vals = np.asarray(da.values, dtype=np.float64).ravel()
+        idx = np.flatnonzero(np.asarray(keep.values).ravel())
+        if idx.size == 0:
+            continue
+        nan = np.isnan(vals[idx])
+        if nan.any():
+            return math.nan, _label(da, int(idx[np.argmax(nan)]))
+        i = int(idx[np.argmax(vals[idx]) if largest else np.argmin(vals[idx])])
+        if (vals[i] > best) if largest else (vals[i] < best):
+            best, where = float(vals[i]), _label(da, i)
+    return (best, where) if where is not None else (math.nan, None)
+
+
+def _check_ess_min(value) -> float:
+    if isinstance(value, bool):
+        raise ParameterError(f"`ess_min` must be a number >= 0, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"`ess_min` must be a number >= 0, got {value!r}") from exc
+    if not (math.isfinite(v) and v >= 0):
+        raise ParameterError(f"`ess_min` must be a finite number >= 0, got {value!r}")
+    return v
+
+
+def _posterior(idata, var_names) -> tuple[xr.Dataset, tuple[str, ...]]:
+    if not isinstance(idata, xr.DataTree):
+        raise ParameterError(
+            "`idata` must be an xarray.DataTree with a 'posterior' group, as returned by "
+            f"pymc.sample(), got {type(idata).__name__}"
+        )
+    if "posterior" not in idata.children:
+        raise ParameterError(
+            f"`idata` has no 'posterior' group (groups: {sorted(idata.children)}); "
+            "diagnostics need posterior draws"
+        )
+    post = idata["posterior"].to_dataset()
+    available = [str(v) for v in post.data_vars]
+    if var_names is None:
+        names = available
+    else:
+        names = [var_names] if isinstance(var_names, str) else list(var_names)
+        if not all(isinstance(n, str) for n in names):
+            raise ParameterError(f"`var_names` must be a string or strings, got {var_names!r}")
+        missing = [n for n in names if n not in post.data_vars]
+        if missing:
+            raise ParameterError(
+                f"`var_names` {missing} are not posterior variables (available: {available})"
+            )
+    if not names:
+        raise ParameterError("`idata.posterior` holds no variables to diagnose")
+    for n in names:
+        dims = post[n].dims
+        if not all(d in dims for d in _SAMPLE_DIMS):
+            raise ParameterError(
+                f"posterior variable {n!r} must have dims ('chain', 'draw', ...), "
+                f"got dims {dims} with shape {post[n].shape}"
+            )
+    return post[names], tuple(names)
+
+
+def _divergences(idata: xr.DataTree) -> tuple[int, bool]:
+    if "sample_stats" not in idata.children:
+        return 0, False
+    stats = idata["sample_stats"].to_dataset()
+    if "diverging" not in stats.data_vars:
+        return 0, False
+    return int(np.asarray(stats["diverging"].values, dtype=bool).sum()), True
+
+
+def diagnose(
+    idata: xr.DataTree,
+    *,
+    var_names: str | Sequence[str] | None = None,
+    rhat_max: float = 1.01,
+    ess_min: float = 400,
+) -> Diagnosis:
+    """Summarise R-hat, bulk and tail ESS and divergences of a posterior sample.
+
+    For every element ``x`` of the chosen variables (all ``chain x draw`` draws):
+
+    * ``R-hat(x)``: rank-normalised split R-hat, :func:`arviz_stats.rhat` (method
+      ``"rank"``, the max of the bulk and folded R-hats);
+    * ``ESS_bulk(x)``: :func:`arviz_stats.ess` with ``method="bulk"``;
+    * ``ESS_tail(x) = min(ESS(q_0.05), ESS(q_0.95))``: :func:`arviz_stats.ess` with
+      ``method="tail", prob=(0.05, 0.95)``;
+
+    and the verdict
+
+    .. math::
+
+        \\mathrm{ok} = \\max_x \\hat R(x) < \\hat R_{max}
+            \\;\\wedge\\; \\min_x \\mathrm{ESS_{bulk}}(x) \\ge \\mathrm{ESS}_{min}
+            \\;\\wedge\\; \\min_x \\mathrm{ESS_{tail}}(x) \\ge \\mathrm{ESS}_{min}
+            \\;\\wedge\\; \\text{no divergences}.
+
+    Parameters
+    ----------
+    idata : xarray.DataTree
+        Result of :func:`pymc.sample` (or any DataTree with a ``posterior`` group whose
+        variables have dims ``("chain", "draw", ...)``).
+    var_names : str or sequence of str, optional
+        Posterior variables to check; all of them by default (Deterministics included).
+    rhat_max : float, default 1.01
+        R-hat must be strictly below this.
+    ess_min : float, default 400
+        Both ESS must be at least this (Vehtari et al. suggest 100 per chain).
+
+    Returns
+    -------
+    Diagnosis
+        Prints as a multi-line table that marks each failed check; ``to_dict()`` for
+        JSON.
+
+    Raises
+    ------
+    ParameterError
+        If ``idata`` is not a DataTree with a ``posterior`` group, a name in
+        ``var_names`` is not a posterior variable, a variable lacks the ``chain`` or
+        ``draw`` dim, ``rhat_max`` is not a finite number > 0 or ``ess_min`` not a finite
+        number >= 0.
+
+    Notes
+    -----
+    Elements whose draws are all equal (a fixed Deterministic) are left out and counted
+    in ``n_constant``. Any other NaN diagnostic (fewer than 4 draws; R-hat of a single
+    chain) is reported as NaN and fails its check. ArviZ's RuntimeWarnings about those
+    degenerate cases are silenced.
+    """
+    rhat_thr = check_positive("rhat_max", rhat_max)
+    ess_thr = _check_ess_min(ess_min)
+    post, names = _posterior(idata, var_names)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        rhat = azs.rhat(post, sample_dims=_SAMPLE_DIMS, method="rank")
+        ess_bulk = azs.ess(post, sample_dims=_SAMPLE_DIMS, method="bulk")
+        ess_tail = azs.ess(post, sample_dims=_SAMPLE_DIMS, method="tail", prob=TAIL_PROB)
+
+    constant = _constant(post)
+    r_max, r_at = _extreme(rhat, constant, largest=True)
+    b_min, b_at = _extreme(ess_bulk, constant, largest=False)
+    t_min, t_at = _extreme(ess_tail, constant, largest=False)
+    divergences, has_div = _divergences(idata)
+    ok = bool(r_max < rhat_thr and b_min >= ess_thr and t_min >= ess_thr and divergences == 0)
+    return Diagnosis(
+        rhat_max=r_max,
+        ess_bulk_min=b_min,
+        ess_tail_min=t_min,
+        divergences=divergences,
+        n_chains=int(post.sizes["chain"]),
+        n_draws=int(post.sizes["draw"]),
+        ok=ok,
+        has_divergence_stat=has_div,
+        rhat_threshold=rhat_thr,
+        ess_threshold=ess_thr,
+        var_names=names,
+        rhat_worst=r_at,
+        ess_bulk_worst=b_at,
+        ess_tail_worst=t_at,
+        n_constant=sum(int(m.sum()) for m in constant.values()),
+    )

@@ -1,0 +1,372 @@
+"""Recovery metrics: EVD, normalized EVD, policy accuracy, centred cosine, posterior summaries."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from pm_birl import metrics
+from pm_birl.errors import ParameterError, WorldError
+from pm_birl.mdp import CompiledMDP
+from pm_birl.metrics import (
+    centred_cosine,
+    cosine_similarity,
+    expected_value_difference,
+    normalized_evd,
+    policy_accuracy,
+    posterior_metrics,
+)
+from pm_birl.testing import dense_optimal_q, dense_transitions, random_mdp
+
+
+# --- worlds and an independent dense reference ----------------------------------------
+def _replace(mdp: CompiledMDP, **kw) -> CompiledMDP:
+    args = dict(
+        indptr=mdp.indptr,
+        indices=mdp.indices,
+        probs=mdp.probs,
+        features=mdp.features,
+        discount=mdp.discount,
+        action_mask=mdp.action_mask,
+        terminal=mdp.terminal,
+    )
+    args.update(kw)
+    return CompiledMDP(**args)
+
+
+def _one_hot_state_action(mdp: CompiledMDP) -> CompiledMDP:
+    S, A = mdp.n_states, mdp.n_actions
+    return _replace(mdp, features=np.eye(S * A).reshape(S, A, S * A))
+
+
+def _one_hot_state(mdp: CompiledMDP) -> CompiledMDP:
+    S, A = mdp.n_states, mdp.n_actions
+    return _replace(mdp, features=np.repeat(np.eye(S)[:, None, :], A, axis=1))
+
+
+def _action_independent(n_states=10, n_actions=2, n_features=3, *, features=None, rng=0):
+    """Every action of a state has the same successor distribution."""
+    rng = np.random.default_rng(rng)
+    S, A = n_states, n_actions
+    indptr, indices, probs = [0], [], []
+    for _ in range(S):
+        nxt = np.sort(rng.choice(S, size=3, replace=False))
+        p = rng.dirichlet(np.ones(3))
+        for _ in range(A):
+            indices.extend(nxt.tolist())
+            probs.extend(p.tolist())
+            indptr.append(len(indices))
+    if features is None:
+        features = rng.normal(size=(S, A, n_features))
+    return CompiledMDP(
+        indptr=np.array(indptr),
+        indices=np.array(indices),
+        probs=np.array(probs),
+        features=features,
+        discount=0.9,
+    )
+
+
+def _dense_value(mdp: CompiledMDP, pi: np.ndarray, w: np.ndarray) -> np.ndarray:
+    S = mdp.n_states
+    P = dense_transitions(mdp)[np.arange(S), pi]
+    r = (mdp.features @ w)[np.arange(S), pi]
+    P[mdp.terminal] = 0.0
+    r[mdp.terminal] = 0.0
+    return np.linalg.solve(np.eye(S) - mdp.discount * P, r)
+
+
+def _dense_policy(mdp: CompiledMDP, w: np.ndarray) -> np.ndarray:
+    return np.argmax(dense_optimal_q(mdp, w), axis=1)
+
+
+WORLDS = {
+    "plain": dict(n_states=12, n_actions=3, n_features=4, rng=0),
+    "terminal+masked": dict(
+        n_states=14, n_actions=4, n_features=5, n_terminal=2, drop_actions=True, rng=1
+    ),
+}
+
+
+@pytest.fixture(params=list(WORLDS), scope="module")
+def world(request):
+    return random_mdp(**WORLDS[request.param])
+
+
+@pytest.fixture(scope="module")
+def w_true(world):
+    return np.random.default_rng(42).normal(size=world.n_features)
+
+
+def _estimates(world, n=12, seed=7):
+    return np.random.default_rng(seed).normal(size=(n, world.n_features))
+
+
+# --- EVD and normalized EVD -----------------------------------------------------------
+def test_perfect_estimate(world, w_true):
+    assert expected_value_difference(world, w_true, w_true) == 0.0
+    assert normalized_evd(world, w_true, w_true) == 0.0
+    assert policy_accuracy(world, w_true, w_true) == 1.0
+
+
+def test_evd_matches_dense_reference(world, w_true):
+    v_star = _dense_value(world, _dense_policy(world, w_true), w_true)
+    for w_est in _estimates(world, n=6):
+        v_est = _dense_value(world, _dense_policy(world, w_est), w_true)
+        starts = world.start_states
+        ref = np.mean(v_star[starts] - v_est[starts])
+        assert expected_value_difference(world, w_true, w_est) == pytest.approx(ref, abs=1e-9)
+        one = expected_value_difference(world, w_true, w_est, start_states=np.array([0]))
+        assert one == pytest.approx(v_star[0] - v_est[0], abs=1e-9)
+    # the normalizer is the EVD of the uniform random policy, by a dense solve
+    S, A = world.n_states, world.n_actions
+    P = dense_transitions(world)
+    m = world.action_mask / world.action_mask.sum(axis=1, keepdims=True)
+    P_u = np.einsum("sa,sat->st", m, P)
+    r_u = (m * np.where(world.action_mask, world.features @ w_true, 0.0)).sum(axis=1)
+    P_u[world.terminal] = 0.0
+    r_u[world.terminal] = 0.0
+    v_unif = np.linalg.solve(np.eye(S) - world.discount * P_u, r_u)
+    denom = np.mean((v_star - v_unif)[world.start_states])
+    assert A > 1 and denom > 0
+    w_est = _estimates(world, n=1)[0]
+    nevd = normalized_evd(world, w_true, w_est)
+    evd = expected_value_difference(world, w_true, w_est)
+    assert nevd == pytest.approx(evd / denom, rel=1e-9, abs=1e-12)
+
+
+def test_evd_nonnegative_and_bounded_by_worst_policy(world, w_true):
+    worst = normalized_evd(world, w_true, -w_true)
+    assert worst > 0
+    for w_est in _estimates(world, n=20, seed=3):
+        assert expected_value_difference(world, w_true, w_est) >= 0.0
+        nevd = normalized_evd(world, w_true, w_est)
+        # -w_true's optimal policy minimises V under w_true in every state at once
+        assert 0.0 <= nevd <= worst + 1e-9
+
+
+def test_nevd_of_reversed_reward_is_two_when_transitions_ignore_the_action():
+    # V^pi = (I - gamma P)^-1 r_pi with P independent of pi, so with two actions the
+    # uniform policy's value is the mean of the best and the worst policy's values.
+    mdp = _action_independent()
+    w = np.array([1.0, -0.5, 2.0])
+    assert normalized_evd(mdp, w, -w) == pytest.approx(2.0, rel=1e-9)
+
+
+def test_scale_invariance(world, w_true):
+    for w_est in _estimates(world, n=5, seed=11):
+        nevd = normalized_evd(world, w_true, w_est)
+        assert normalized_evd(world, w_true, 3.0 * w_est) == pytest.approx(nevd, abs=1e-12)
+        assert normalized_evd(world, 2.5 * w_true, w_est) == pytest.approx(nevd, abs=1e-12)
+        evd = expected_value_difference(world, w_true, w_est)
+        assert expected_value_difference(world, 3.0 * w_true, w_est) == pytest.approx(3.0 * evd)
+        acc = policy_accuracy(world, w_true, w_est)
+        assert policy_accuracy(world, w_true, 3.0 * w_est) == acc
+
+
+@pytest.mark.parametrize("one_hot", [_one_hot_state_action, _one_hot_state])
+def test_constant_shift_with_one_hot_features_changes_nothing(one_hot):
+    mdp = one_hot(random_mdp(8, 3, 2, rng=5))  # no terminal states
+    w_true = np.random.default_rng(0).normal(size=mdp.n_features)
+    for w_est in (w_true + 7.0, 2.0 * (w_true - 3.0)):
+        assert normalized_evd(mdp, w_true, w_est) == pytest.approx(0.0, abs=1e-12)
+        assert expected_value_difference(mdp, w_true, w_est) == pytest.approx(0.0, abs=1e-9)
+        assert policy_accuracy(mdp, w_true, w_est) == 1.0
+        assert centred_cosine(w_true, w_est) == pytest.approx(1.0, abs=1e-12)
+        assert cosine_similarity(w_true, w_est, centre=False) < 0.999
+
+
+def test_nevd_undefined_when_every_policy_is_equally_good(world):
+    with pytest.raises(ParameterError, match="undefined"):
+        normalized_evd(world, np.zeros(world.n_features), np.ones(world.n_features))
+    # a single action per state: there is only one policy
+    single = random_mdp(6, 1, 2, rng=0)
+    with pytest.raises(ParameterError, match="undefined"):
+        normalized_evd(single, np.array([1.0, -1.0]), np.array([0.5, 0.2]))
+    assert expected_value_difference(single, np.array([1.0, -1.0]), np.array([0.5, 0.2])) == 0
+
+
+def test_start_states(world, w_true):
+    w_est = _estimates(world, n=1, seed=5)[0]
+    default = expected_value_difference(world, w_true, w_est)
+    explicit = expected_value_difference(world, w_true, w_est, start_states=world.start_states)
+    assert explicit == default
+    assert normalized_evd(world, w_true, w_est, start_states=[0, 1]) >= 0.0
+    S = world.n_states
+    for bad in ([-1], [S], np.array([0.0, 1.0]), [], [[0, 1]]):
+        with pytest.raises(ParameterError, match="start_states"):
+            expected_value_difference(world, w_true, w_est, start_states=bad)
+        with pytest.raises(ParameterError, match="start_states"):
+            normalized_evd(world, w_true, w_est, start_states=bad)
+
+
+# --- policy accuracy ------------------------------------------------------------------
+def test_policy_accuracy_matches_dense_reference(world, w_true):
+    Q = dense_optimal_q(world, w_true)
+    live = ~world.terminal
+    for w_est in _estimates(world, n=8, seed=13):
+        pi = _dense_policy(world, w_est)
+        q_pi = Q[np.arange(world.n_states), pi]
+        ref = np.mean((q_pi >= Q.max(axis=1) - 1e-9)[live])
+        acc = policy_accuracy(world, w_true, w_est)
+        assert acc == pytest.approx(ref)
+        assert 0.0 <= acc <= 1.0
+        assert (acc * live.sum()) == pytest.approx(round(acc * live.sum()))
+
+
+@pytest.mark.parametrize(("eps", "expected"), [(1e-13, 1.0), (1e-3, 0.0)])
+def test_policy_accuracy_counts_ties_as_correct(eps, expected):
+    # action 1 beats action 0 by eps * w[0] in every state, and leads to the same place
+    rng = np.random.default_rng(1)
+    f = rng.normal(size=(10, 1, 2))
+    features = np.concatenate([f, f + np.array([eps, 0.0])], axis=1)
+    mdp = _action_independent(features=features)
+    w = np.array([1.0, 0.3])
+    assert policy_accuracy(mdp, w, w) == 1.0
+    assert policy_accuracy(mdp, w, -w) == expected
+
+
+def test_policy_accuracy_needs_a_live_state():
+    mdp = CompiledMDP(
+        indptr=np.zeros(3, dtype=np.int64),
+        indices=np.zeros(0, dtype=np.int64),
+        probs=np.zeros(0),
+        features=np.ones((2, 1, 1)),
+        discount=0.5,
+        terminal=np.array([True, True]),
+    )
+    with pytest.raises(WorldError, match="non-terminal"):
+        policy_accuracy(mdp, [1.0], [1.0])
+
+
+# --- cosine ---------------------------------------------------------------------------
+def test_cosine_values():
+    a = np.array([1.0, 2.0, 4.0])
+    assert centred_cosine(a, a) == pytest.approx(1.0)
+    assert centred_cosine(a, -a) == pytest.approx(-1.0)
+    assert centred_cosine(a, 5 * a + 3) == pytest.approx(1.0)
+    b = np.array([0.5, -1.0, 2.0])
+    ac, bc = a - a.mean(), b - b.mean()
+    expected = ac @ bc / np.linalg.norm(ac) / np.linalg.norm(bc)
+    assert centred_cosine(a, b) == pytest.approx(expected)
+    assert cosine_similarity(a, b) == centred_cosine(a, b)
+    assert cosine_similarity(a, b, centre=False) == pytest.approx(
+        a @ b / np.linalg.norm(a) / np.linalg.norm(b)
+    )
+    # a constant vector has a direction when not centred
+    assert cosine_similarity([2.0, 2.0], [1.0, 1.0], centre=False) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize(
+    ("w_true", "w_est", "match"),
+    [
+        ([2.0, 2.0, 2.0], [1.0, 2.0, 3.0], "`w_true` has zero norm after subtracting its mean"),
+        ([1.0, 2.0, 3.0], [0.0, 0.0, 0.0], "`w_est` has zero norm"),
+        ([1.0], [2.0], "zero norm"),
+        ([1.0, 2.0], [1.0, 2.0, 3.0], r"same shape .*\(2,\) and \(3,\)"),
+        ([1.0, np.nan], [1.0, 2.0], "`w_true` must be finite"),
+        ([[1.0, 2.0]], [1.0, 2.0], r"`w_true` must be a 1-D array, got shape \(1, 2\)"),
+        ([], [], "must not be empty"),
+    ],
+)
+def test_cosine_refuses(w_true, w_est, match):
+    with pytest.raises(ParameterError, match=match):
+        centred_cosine(w_true, w_est)
+
+
+def test_uncentred_cosine_refuses_zero_vector():
+    with pytest.raises(ParameterError, match="`w_est` has zero norm"):
+        cosine_similarity([1.0, 2.0], [0.0, 0.0], centre=False)
+
+
+# --- bad inputs -----------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "fn", [expected_value_difference, normalized_evd, policy_accuracy], ids=lambda f: f.__name__
+)
+def test_metric_inputs_are_validated(fn, world, w_true):
+    K = world.n_features
+    w = np.ones(K)
+    with pytest.raises(ParameterError, match=rf"`w_true` must have shape \({K},\).*\({K + 1},\)"):
+        fn(world, np.ones(K + 1), w)
+    with pytest.raises(ParameterError, match=rf"`w_est` must have shape \({K},\).*\({K - 1},\)"):
+        fn(world, w, np.ones(K - 1))
+    with pytest.raises(ParameterError, match="`w_est` must be finite"):
+        fn(world, w, np.full(K, np.inf))
+    with pytest.raises(ParameterError, match=r"`w_true` must be a 1-D array, got shape \(1, "):
+        fn(world, w[None], w)
+    with pytest.raises(TypeError, match="world"):
+        fn("grid", w, w)
+    # a world is anything with a compiled .mdp
+    assert fn(SimpleNamespace(mdp=world), w_true, w_true) == fn(world, w_true, w_true)
+
+
+# --- posterior summaries --------------------------------------------------------------
+def _expected(world, w_true, w_hat):
+    return {
+        "nevd": normalized_evd(world, w_true, w_hat),
+        "evd": expected_value_difference(world, w_true, w_hat),
+        "policy_accuracy": policy_accuracy(world, w_true, w_hat),
+        "cosine": centred_cosine(w_true, w_hat),
+    }
+
+
+def test_posterior_metrics_from_draws(world, w_true):
+    draws = w_true + np.random.default_rng(0).normal(scale=0.5, size=(40, world.n_features))
+    got = posterior_metrics(world, w_true, draws)
+    assert set(got) == {"nevd", "evd", "policy_accuracy", "cosine"}
+    assert all(isinstance(v, float) for v in got.values())
+    assert got == pytest.approx(_expected(world, w_true, draws.mean(axis=0)))
+
+
+def test_posterior_metrics_from_datatree(world, w_true):
+    K = world.n_features
+    rng = np.random.default_rng(1)
+    x = w_true + rng.normal(scale=0.5, size=(2, 30, K))
+    post = xr.Dataset(
+        {"theta": (("chain", "draw", "feature"), x), "beta": (("chain", "draw"), x[..., 0])},
+        coords={"feature": list(world.feature_names)},
+    )
+    idata = xr.DataTree.from_dict({"posterior": post})
+    got = posterior_metrics(world, w_true, idata, var_name="theta")
+    assert got == pytest.approx(_expected(world, w_true, x.reshape(-1, K).mean(axis=0)))
+    # dims in another order give the same answer
+    swapped = xr.DataTree.from_dict({"posterior": post.transpose("feature", "draw", "chain")})
+    assert posterior_metrics(world, w_true, swapped, var_name="theta") == pytest.approx(got)
+
+    with pytest.raises(ParameterError, match="'w' is not a posterior variable.*theta"):
+        posterior_metrics(world, w_true, idata)
+    with pytest.raises(ParameterError, match=r"dims \(chain, draw, feature\)"):
+        posterior_metrics(world, w_true, idata, var_name="beta")
+    with pytest.raises(ParameterError, match="no 'posterior' group"):
+        posterior_metrics(world, w_true, xr.DataTree.from_dict({"prior": post}))
+    with pytest.raises(ParameterError, match="Dataset"):
+        posterior_metrics(world, w_true, post)
+    bad_k = xr.DataTree.from_dict({"posterior": post.isel(feature=slice(0, K - 1))})
+    with pytest.raises(ParameterError, match=rf"\(n_draws, {K}\).*\(60, {K - 1}\)"):
+        posterior_metrics(world, w_true, bad_k, var_name="theta")
+
+
+@pytest.mark.parametrize(
+    ("draws", "match"),
+    [
+        (lambda K: np.ones(K), "must be a 2-D array"),
+        (lambda K: np.ones((3, K + 1)), r"draws of shape \(3, "),
+        (lambda K: np.zeros((0, K)), "no draws"),
+        (lambda K: np.full((3, K), np.nan), "must be finite"),
+    ],
+)
+def test_posterior_metrics_refuses_bad_draws(world, w_true, draws, match):
+    with pytest.raises(ParameterError, match=match):
+        posterior_metrics(world, w_true, draws(world.n_features))
+
+
+def test_public_api():
+    assert set(metrics.__all__) == {
+        "expected_value_difference",
+        "normalized_evd",
+        "policy_accuracy",
+        "centred_cosine",
+        "cosine_similarity",
+        "posterior_metrics",
+    }
