@@ -1,0 +1,303 @@
+"""Grid worlds: an ``n x n`` grid of cells with four move controllers per cell.
+
+Index conventions
+-----------------
+State ``s = row * size + col``, row 0 at the top, column 0 on the left. Actions
+``0 = up`` (row - 1), ``1 = right`` (col + 1), ``2 = down`` (row + 1), ``3 = left``
+(col - 1), as in :attr:`GridWorld.ACTIONS`. With probability ``slip`` a move goes in one
+of the other three directions, uniformly (``slip / 3`` each); a move into a wall stays
+put. Each cell has one of ``n_features`` types (:attr:`GridWorld.cell_type`) and its
+features are the one-hot encoding of its type, the same for all four actions, so the
+reward of weights ``w`` is ``R[s, a] = w[cell_type[s]]``.
+"""
+
+from __future__ import annotations
+
+import logging
+import numbers
+from collections.abc import Iterable
+
+import numpy as np
+import xarray as xr
+
+from pm_birl._validation import as_finite_float_array, check_discount
+from pm_birl.errors import ParameterError, WorldError
+from pm_birl.mdp import CompiledMDP
+from pm_birl.worlds.graph import ControllerGraph, _csr_arrays, _graph_from_mdp
+
+__all__ = ["GridWorld"]
+
+logger = logging.getLogger(__name__)
+
+#: Row and column offsets of the actions up, right, down, left.
+_MOVES = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]], dtype=np.int64)
+
+
+def _check_int(name: str, value, *, lower: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ParameterError(f"`{name}` must be an int >= {lower}, got {value!r}")
+    if value < lower:
+        raise ParameterError(f"`{name}` must be an int >= {lower}, got {value!r}")
+    return int(value)
+
+
+class GridWorld(ControllerGraph):
+    """A ``size x size`` grid world with slippery moves and one-hot cell-type features.
+
+    Parameters
+    ----------
+    size : int, default 8
+        Side of the grid (>= 2); ``S = size * size`` states.
+    n_features : int, default 4
+        Number of cell types ``K`` (>= 1); the features are one-hot, named ``"f0"`` ..
+        ``"f{K-1}"``.
+    slip : float, default 0.0
+        Probability in ``[0, 1)`` that a move goes in one of the other three directions
+        (uniformly) instead of the intended one.
+    discount : float, default 0.95
+        Discount factor in ``[0, 1)``.
+    seed : int or None, default 0
+        Seed of :func:`numpy.random.default_rng` that lays out the cell types. Every type
+        appears at least once when ``size * size >= n_features``.
+    goals : iterable, optional
+        Terminal cells, each a state index ``s`` or a ``(row, col)`` pair. A goal has no
+        available action and value 0.
+
+    Raises
+    ------
+    ParameterError
+        For a bad ``size``, ``n_features``, ``slip`` or ``seed``.
+    WorldError
+        For a discount outside ``[0, 1)`` or a goal outside the grid.
+
+    Notes
+    -----
+    The compiled arrays are built with vectorised NumPy; the networkx
+    :class:`~networkx.MultiDiGraph` (:attr:`graph`) is built on first access. Its
+    vertices are the states ``s`` with attributes ``x = (row, col)`` and ``features``
+    (the one-hot row); each non-goal cell has four edges, keyed by the action name, from
+    the cell to the cell the move aims at (the cell itself at a wall), with attributes
+    ``action``, ``probability`` (all the mass on that target, slips that land there
+    included) and ``outcomes`` (the other cells reached by slipping).
+
+    Examples
+    --------
+    >>> world = GridWorld(size=4, n_features=2, slip=0.1, seed=1)
+    >>> world.n_states, world.n_actions, world.n_features
+    (16, 4, 2)
+    >>> world.state(1, 2), world.position(6)
+    (6, (1, 2))
+    """
+
+    #: Names of the action slots 0..3.
+    ACTIONS: tuple[str, ...] = ("up", "right", "down", "left")
+
+    def __init__(
+        self,
+        size: int = 8,
+        n_features: int = 4,
+        slip: float = 0.0,
+        discount: float = 0.95,
+        seed: int | None = 0,
+        *,
+        goals: Iterable | None = None,
+    ) -> None:
+        size = _check_int("size", size, lower=2)
+        K = _check_int("n_features", n_features, lower=1)
+        if isinstance(slip, bool) or not isinstance(slip, numbers.Real):
+            raise ParameterError(f"`slip` must be a number in [0, 1), got {slip!r}")
+        slip = float(slip)
+        if not (0.0 <= slip < 1.0):
+            raise ParameterError(f"`slip` must lie in [0, 1), got {slip!r}")
+        discount = check_discount(discount, error=WorldError)
+        if seed is not None:
+            seed = _check_int("seed", seed, lower=0)
+        S = size * size
+        goal_idx = self._goal_indices(goals, size)
+
+        # cell types: uniform at random, then K distinct cells get the K types
+        rng = np.random.default_rng(seed)
+        cell_type = rng.integers(K, size=S)
+        if S >= K:
+            cell_type[rng.choice(S, size=K, replace=False)] = np.arange(K)
+        cell_type.setflags(write=False)
+        onehot = np.zeros((S, K))
+        onehot[np.arange(S), cell_type] = 1.0
+
+        # targets[s, d]: the cell a move in direction d leads to (walls clip it)
+        row, col = np.divmod(np.arange(S), size)
+        tr = np.clip(row[:, None] + _MOVES[:, 0], 0, size - 1)
+        tc = np.clip(col[:, None] + _MOVES[:, 1], 0, size - 1)
+        targets = tr * size + tc  # (S, 4)
+        move = np.full((4, 4), slip / 3.0)  # move[a, d]: P(direction d | action a)
+        np.fill_diagonal(move, 1.0 - slip)
+        live = np.ones(S, dtype=bool)
+        live[goal_idx] = False
+        s_live = np.flatnonzero(live)
+        rows = np.broadcast_to(
+            (s_live[:, None] * 4 + np.arange(4))[:, :, None], (s_live.size, 4, 4)
+        )
+        cols = np.broadcast_to(targets[s_live][:, None, :], (s_live.size, 4, 4))
+        vals = np.broadcast_to(move[None], (s_live.size, 4, 4))
+        indptr, indices, probs = _csr_arrays(rows.ravel(), cols.ravel(), vals.ravel(), (S * 4, S))
+        mask = np.broadcast_to(live[:, None], (S, 4))
+        mdp = CompiledMDP(
+            indptr=indptr,
+            indices=indices,
+            probs=probs,
+            features=np.broadcast_to(onehot[:, None, :], (S, 4, K)),
+            discount=discount,
+            action_mask=mask,
+            terminal=~live,
+        )
+        self._setup(mdp, goals=goal_idx, vertex_features=onehot)
+        self._size = size
+        self._slip = slip
+        self._seed = seed
+        self._cell_type = cell_type
+        self._targets = targets
+        logger.debug("built %r", self)
+
+    @staticmethod
+    def _goal_indices(goals, size: int) -> np.ndarray:
+        if goals is None:
+            return np.zeros(0, dtype=np.int64)
+        if isinstance(goals, numbers.Integral):
+            goals = [goals]
+        out = []
+        S = size * size
+        for g in goals:
+            if isinstance(g, numbers.Integral) and not isinstance(g, bool):
+                if not 0 <= g < S:
+                    raise WorldError(
+                        f"goal state {g!r} is outside the grid: expected 0 <= s < {S}"
+                    )
+                out.append(int(g))
+            elif (
+                isinstance(g, tuple | list)
+                and len(g) == 2
+                and all(isinstance(x, numbers.Integral) and not isinstance(x, bool) for x in g)
+            ):
+                r, c = g
+                if not (0 <= r < size and 0 <= c < size):
+                    raise WorldError(
+                        f"goal cell {tuple(g)!r} is outside the grid: expected (row, col) with "
+                        f"0 <= row, col < {size}"
+                    )
+                out.append(int(r) * size + int(c))
+            else:
+                raise WorldError(
+                    f"`goals` must hold state indices s or (row, col) pairs of ints, got {g!r}"
+                )
+        return np.unique(np.asarray(out, dtype=np.int64))
+
+    @classmethod
+    def from_arrays(cls, *args, **kwargs):
+        """Not available on a grid: use :meth:`ControllerGraph.from_arrays`."""
+        raise TypeError(
+            "GridWorld is built from its size, slip and seed; use "
+            "ControllerGraph.from_arrays to build a world from arrays"
+        )
+
+    # --- grid API -------------------------------------------------------------------
+    @property
+    def size(self) -> int:
+        """Side of the grid."""
+        return self._size
+
+    @property
+    def slip(self) -> float:
+        """Probability that a move slips into one of the other three directions."""
+        return self._slip
+
+    @property
+    def seed(self) -> int | None:
+        """Seed of the cell-type layout."""
+        return self._seed
+
+    @property
+    def cell_type(self) -> np.ndarray:
+        """Type ``0 .. K-1`` of each cell, shape ``(S,)`` (read-only)."""
+        return self._cell_type
+
+    @property
+    def features(self) -> xr.DataArray:
+        """The features, dims ``("state", "action", "feature")``, shape ``(S, 4, K)``.
+
+        With extra coordinates ``row`` and ``col`` along ``state`` and ``action_name``
+        along ``action``.
+        """
+        row, col = np.divmod(np.arange(self.n_states), self._size)
+        return (
+            super()
+            .features.assign_coords(row=("state", row), col=("state", col))
+            .assign_coords(action_name=("action", list(self.ACTIONS)))
+        )
+
+    def position(self, s: int) -> tuple[int, int]:
+        """The ``(row, col)`` of state ``s``."""
+        if (
+            isinstance(s, bool)
+            or not isinstance(s, numbers.Integral)
+            or not 0 <= s < self.n_states
+        ):
+            raise WorldError(
+                f"`s` = {s!r} is not a state: expected an int 0 <= s < {self.n_states}"
+            )
+        r, c = divmod(int(s), self._size)
+        return r, c
+
+    def state(self, row: int, col: int) -> int:
+        """The state ``s = row * size + col`` of cell ``(row, col)``."""
+        for name, v in (("row", row), ("col", col)):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, numbers.Integral)
+                or not 0 <= v < self._size
+            ):
+                raise WorldError(
+                    f"`{name}` = {v!r} is outside the grid: expected an int "
+                    f"0 <= {name} < {self._size}"
+                )
+        return int(row) * self._size + int(col)
+
+    def reward_grid(self, w) -> np.ndarray:
+        """The state reward ``features[s] @ w`` laid out on the grid.
+
+        Parameters
+        ----------
+        w : array_like, shape (K,) or (n, K)
+            Reward weights, or ``n`` draws of them.
+
+        Returns
+        -------
+        ndarray, shape (size, size) or (n, size, size)
+            ``out[..., row, col]`` is the reward of cell ``(row, col)``.
+        """
+        w = as_finite_float_array("w", w, ndim=(1, 2), error=ParameterError)
+        if w.shape[-1] != self.n_features:
+            raise ParameterError(
+                f"`w` must have shape (K,) or (n, K) with K = {self.n_features} (one weight per "
+                f"feature {list(self.feature_names)}), got shape {w.shape}"
+            )
+        r = w[..., self._cell_type]  # one-hot features: features[s] @ w == w[cell_type[s]]
+        return r.reshape(w.shape[:-1] + (self._size, self._size))
+
+    def __repr__(self) -> str:
+        goals = [self.position(int(g)) for g in self._goal_idx]
+        extra = f", goals={goals}" if goals else ""
+        return (
+            f"GridWorld(size={self._size}, n_features={self.n_features}, slip={self._slip}, "
+            f"discount={self.discount}, seed={self._seed}{extra})"
+        )
+
+    # --- lazy graph -----------------------------------------------------------------
+    def _build_graph(self):
+        size = self._size
+        return _graph_from_mdp(
+            self.mdp,
+            vertex_features=self._vertex_features,
+            targets=self._targets,
+            edge_key=self.ACTIONS.__getitem__,
+            vertex_attrs=lambda s: {"x": divmod(s, size)},
+        )
