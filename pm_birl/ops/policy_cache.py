@@ -1,0 +1,305 @@
+"""The per-thread policy cache behind :class:`~pm_birl.ops.optimal_q.OptimalQ`.
+
+For linear rewards ``Q^pi = psi^pi @ w``. If the cached policy ``pi`` is still greedy for
+``psi^pi @ w`` at a new ``w`` then, by the policy improvement theorem, ``pi`` is optimal
+for ``w`` and ``Q* = psi^pi @ w`` costs one ``S x A x K`` product: nothing is re-solved.
+Otherwise policy iteration restarts from ``pi`` (a warm start, usually one or two
+improvement steps) and the cache takes the new policy and its successor features.
+
+Each thread owns a directory of :data:`N_SLOTS` entries (see :mod:`pm_birl._tls`). An
+entry holds a copy of the world's arrays (the cache key: a hit requires them to be equal,
+element by element, so ``pm.set_data`` or a second world in the same graph can never read
+another world's policy), the policy and its successor features. When all slots are taken
+the least recently used entry is replaced.
+
+Memory layout (8-byte words). Directory (int64): ``[n_slots, clock, hits, misses,
+policy_steps, 0, 0, 0, slot addresses...]``. Entry (float64): a header ``[n_words,
+last_used, S, A, K, nnz, discount, 0]`` followed by ``indptr, indices, probs, features,
+action_mask, terminal, pi, psi`` (integers stored exactly as float64).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba import types
+
+from pm_birl import _tls
+from pm_birl.planning.kernels import greedy, is_greedy, policy_iteration
+
+__all__ = ["N_SLOTS", "KEY", "solve", "cache_stats", "clear_cache"]
+
+N_SLOTS = 8
+_DIR_HEADER = 8
+_ENTRY_HEADER = 8
+
+_jit = numba.njit(cache=True, nogil=True)
+
+
+@numba.cfunc(types.void(types.voidptr), cache=True)
+def _destroy_directory(ptr):  # pragma: no cover - runs when a thread exits
+    addr = _tls._ptr_to_int(ptr)
+    head = _tls.i64_view(addr, _DIR_HEADER)
+    full = _tls.i64_view(addr, _DIR_HEADER + head[0])
+    for i in range(head[0]):
+        _tls.release(full[_DIR_HEADER + i])
+    _tls.release(addr)
+
+
+#: Thread-specific key of the cache directory (-1 where the cache is unavailable).
+KEY = _tls.make_key(_destroy_directory)
+
+
+@_jit
+def _directory(key):
+    addr = _tls.tls_get(key)
+    if addr == 0:
+        addr = _tls.alloc(_DIR_HEADER + N_SLOTS)
+        if addr == 0:
+            return _tls.i64_view(addr, 0), False
+        _tls.tls_set(key, addr)
+        d = _tls.i64_view(addr, _DIR_HEADER + N_SLOTS)
+        d[0] = N_SLOTS
+        return d, True
+    return _tls.i64_view(addr, _DIR_HEADER + N_SLOTS), True
+
+
+@_jit
+def _offsets(S, A, K, nnz):
+    o_indptr = _ENTRY_HEADER
+    o_indices = o_indptr + S * A + 1
+    o_probs = o_indices + nnz
+    o_feat = o_probs + nnz
+    o_mask = o_feat + S * A * K
+    o_term = o_mask + S * A
+    o_pi = o_term + S
+    o_psi = o_pi + S
+    total = o_psi + S * A * K
+    return o_indptr, o_indices, o_probs, o_feat, o_mask, o_term, o_pi, o_psi, total
+
+
+@_jit
+def _matches(e, features, indptr, indices, probs, action_mask, terminal, discount):
+    S, A, K = features.shape
+    nnz = indices.shape[0]
+    if e[2] != S or e[3] != A or e[4] != K or e[5] != nnz or e[6] != discount:
+        return False
+    o_indptr, o_indices, o_probs, o_feat, o_mask, o_term, _, _, _ = _offsets(S, A, K, nnz)
+    for i in range(S * A + 1):
+        if e[o_indptr + i] != indptr[i]:
+            return False
+    for j in range(nnz):
+        if e[o_indices + j] != indices[j] or e[o_probs + j] != probs[j]:
+            return False
+    i = 0
+    for s in range(S):
+        if e[o_term + s] != (1.0 if terminal[s] else 0.0):
+            return False
+        for a in range(A):
+            if e[o_mask + s * A + a] != (1.0 if action_mask[s, a] else 0.0):
+                return False
+            for k in range(K):
+                if e[o_feat + i] != features[s, a, k]:
+                    return False
+                i += 1
+    return True
+
+
+@_jit
+def _find(d, features, indptr, indices, probs, action_mask, terminal, discount):
+    for i in range(d[0]):
+        addr = d[_DIR_HEADER + i]
+        if addr == 0:
+            continue
+        head = _tls.f64_view(addr, _ENTRY_HEADER)
+        e = _tls.f64_view(addr, int(head[0]))
+        if _matches(e, features, indptr, indices, probs, action_mask, terminal, discount):
+            return i
+    return -1
+
+
+@_jit
+def _store(d, slot, clock, features, indptr, indices, probs, action_mask, terminal, discount, pi, psi):
+    S, A, K = features.shape
+    nnz = indices.shape[0]
+    o_indptr, o_indices, o_probs, o_feat, o_mask, o_term, o_pi, o_psi, total = _offsets(S, A, K, nnz)
+    if slot < 0:
+        oldest = clock + 1
+        for i in range(d[0]):
+            addr = d[_DIR_HEADER + i]
+            if addr == 0:
+                slot = i
+                break
+            used = _tls.f64_view(addr, _ENTRY_HEADER)[1]
+            if used < oldest:
+                oldest = used
+                slot = i
+    addr = d[_DIR_HEADER + slot]
+    if addr != 0 and _tls.f64_view(addr, _ENTRY_HEADER)[0] != total:
+        _tls.release(addr)
+        addr = 0
+    if addr == 0:
+        addr = _tls.alloc(total)
+        d[_DIR_HEADER + slot] = addr
+        if addr == 0:
+            return
+    e = _tls.f64_view(addr, total)
+    e[0] = total
+    e[1] = clock
+    e[2] = S
+    e[3] = A
+    e[4] = K
+    e[5] = nnz
+    e[6] = discount
+    for i in range(S * A + 1):
+        e[o_indptr + i] = indptr[i]
+    for j in range(nnz):
+        e[o_indices + j] = indices[j]
+        e[o_probs + j] = probs[j]
+    i = 0
+    for s in range(S):
+        e[o_term + s] = 1.0 if terminal[s] else 0.0
+        e[o_pi + s] = pi[s]
+        for a in range(A):
+            e[o_mask + s * A + a] = 1.0 if action_mask[s, a] else 0.0
+            for k in range(K):
+                e[o_feat + i] = features[s, a, k]
+                e[o_psi + i] = psi[s, a, k]
+                i += 1
+
+
+@_jit
+def _zero_unavailable(Q, action_mask, terminal):
+    S, A = Q.shape
+    for s in range(S):
+        for a in range(A):
+            if terminal[s] or not action_mask[s, a]:
+                Q[s, a] = 0.0
+    return Q
+
+
+@_jit
+def _solve_from(w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol):
+    return policy_iteration(
+        w, pi0, indptr, indices, probs, features, action_mask, terminal, discount,
+        dense_max, tol, 1_000_000, 100_000,
+    )  # fmt: skip
+
+
+@_jit
+def _myopic_policy(w, features, action_mask, terminal):
+    S, A, K = features.shape
+    R = np.zeros((S, A))
+    for s in range(S):
+        for a in range(A):
+            for k in range(K):
+                R[s, a] += features[s, a, k] * w[k]
+    return greedy(R, action_mask, terminal)
+
+
+@_jit
+def solve(key, use_cache, w, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol):
+    """``(Q*, psi)`` for ``R = features @ w``, through the calling thread's cache if ``use_cache``.
+
+    ``Q*[s, a]`` is returned with 0 (not ``-inf``) for unavailable pairs and terminal
+    states, so that it can be multiplied and differentiated safely; ``psi[s, a, k]`` are
+    the successor features of the optimal policy found.
+    """
+    S, A, K = features.shape
+    if not use_cache or key < 0:
+        pi0 = _myopic_policy(w, features, action_mask, terminal)
+        pi, psi, Q, _ = _solve_from(w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol)
+        return _zero_unavailable(Q, action_mask, terminal), psi
+    d, ok = _directory(key)
+    if not ok:  # out of memory for the directory: solve without the cache
+        pi0 = _myopic_policy(w, features, action_mask, terminal)
+        pi, psi, Q, _ = _solve_from(w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol)
+        return _zero_unavailable(Q, action_mask, terminal), psi
+    d[1] += 1
+    clock = d[1]
+    slot = _find(d, features, indptr, indices, probs, action_mask, terminal, discount)
+    if slot >= 0:
+        nnz = indices.shape[0]
+        _, _, _, _, _, _, o_pi, o_psi, total = _offsets(S, A, K, nnz)
+        e = _tls.f64_view(d[_DIR_HEADER + slot], total)
+        psi = np.empty((S, A, K))
+        pi0 = np.empty(S, dtype=np.int64)
+        Q = np.empty((S, A))
+        scale = 0.0
+        i = 0
+        for s in range(S):
+            pi0[s] = int(e[o_pi + s])
+            for a in range(A):
+                acc = 0.0
+                for k in range(K):
+                    v = e[o_psi + i]
+                    psi[s, a, k] = v
+                    acc += v * w[k]
+                    i += 1
+                if terminal[s]:
+                    acc = 0.0
+                elif not action_mask[s, a]:
+                    acc = -np.inf
+                elif abs(acc) > scale:
+                    scale = abs(acc)
+                Q[s, a] = acc
+        if is_greedy(Q, pi0, action_mask, terminal, 1e-12 * (1.0 + scale)):
+            e[1] = clock
+            d[2] += 1
+            return _zero_unavailable(Q, action_mask, terminal), psi
+    else:
+        pi0 = _myopic_policy(w, features, action_mask, terminal)
+    d[3] += 1
+    pi, psi, Q, steps = _solve_from(w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol)
+    d[4] += steps
+    _store(d, slot, clock, features, indptr, indices, probs, action_mask, terminal, discount, pi, psi)
+    return _zero_unavailable(Q, action_mask, terminal), psi
+
+
+@_jit
+def _stats(key):
+    if key < 0:
+        return 0, 0, 0, 0
+    addr = _tls.tls_get(key)
+    if addr == 0:
+        return 0, 0, 0, 0
+    d = _tls.i64_view(addr, _DIR_HEADER + N_SLOTS)
+    used = 0
+    for i in range(d[0]):
+        if d[_DIR_HEADER + i] != 0:
+            used += 1
+    return d[2], d[3], d[4], used
+
+
+@_jit
+def _clear(key):
+    if key < 0:
+        return
+    addr = _tls.tls_get(key)
+    if addr == 0:
+        return
+    d = _tls.i64_view(addr, _DIR_HEADER + N_SLOTS)
+    for i in range(d[0]):
+        _tls.release(d[_DIR_HEADER + i])
+        d[_DIR_HEADER + i] = 0
+    for i in range(1, _DIR_HEADER):
+        d[i] = 0
+
+
+def cache_stats() -> dict[str, int]:
+    """Counters of the calling thread's policy cache.
+
+    Returns
+    -------
+    dict
+        ``hits`` (evaluations answered from a cached policy), ``misses`` (evaluations
+        that ran policy iteration), ``policy_steps`` (improvement steps those runs took)
+        and ``entries`` (worlds currently cached).
+    """
+    hits, misses, steps, used = _stats(KEY)
+    return {"hits": int(hits), "misses": int(misses), "policy_steps": int(steps), "entries": int(used)}
+
+
+def clear_cache() -> None:
+    """Empty the calling thread's policy cache and reset its counters."""
+    _clear(KEY)

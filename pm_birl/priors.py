@@ -1,0 +1,77 @@
+"""Priors on the reward weights ``w`` and on the rationality ``beta``.
+
+A prior is given by name (``"normal"``, ``"laplace"``, ``"uniform"``) with a scale, or as an
+unnamed PyMC distribution (``pm.StudentT.dist(nu=3, sigma=2)``) that the model builder
+registers under the variable's name and dims.
+"""
+
+from __future__ import annotations
+
+import pymc as pm
+import pytensor.tensor as pt
+from pytensor.tensor.variable import TensorVariable
+
+from pm_birl._validation import check_positive
+from pm_birl.errors import ParameterError
+
+__all__ = ["PRIORS", "weight_prior", "rationality"]
+
+#: Named priors of the weights: ``normal`` is ``N(0, scale)``, ``laplace`` is
+#: ``Laplace(0, scale)`` (sparse rewards) and ``uniform`` the box ``[-scale, scale]^K`` of
+#: Ramachandran & Amir (2007).
+PRIORS = ("normal", "laplace", "uniform")
+
+
+def _is_dist(value) -> bool:
+    return isinstance(value, TensorVariable) and value.owner is not None and hasattr(
+        value.owner.op, "ndim_supp"
+    )
+
+
+def weight_prior(name: str, prior, *, scale: float, n_features: int, dims: str = "feature") -> TensorVariable:
+    """Create the weight variable ``name`` with ``dims`` in the current model.
+
+    Parameters
+    ----------
+    name : str
+        Variable name (``"w"``).
+    prior : str or distribution
+        One of :data:`PRIORS`, or an unnamed distribution from ``pm.<Dist>.dist(...)``
+        whose shape broadcasts to ``(n_features,)``.
+    scale : float
+        Scale of a named prior (sigma, b, or the half-width of the box).
+    n_features : int
+    dims : str
+    """
+    if _is_dist(prior):
+        if prior.type.ndim != 1 or prior.type.shape[0] not in (None, n_features):
+            raise ParameterError(
+                f"`prior` must be a distribution of shape ({n_features},), one weight per feature, "
+                f"got shape {prior.type.shape}; use e.g. pm.Normal.dist(0, 1, shape={n_features})"
+            )
+        return pm.modelcontext(None).register_rv(prior, name, dims=dims)
+    if not isinstance(prior, str) or prior.lower() not in PRIORS:
+        raise ParameterError(
+            f"`prior` must be one of {PRIORS} or an unnamed PyMC distribution (pm.<Dist>.dist(...)), "
+            f"got {prior!r}"
+        )
+    scale = check_positive("prior_scale", scale)
+    kind = prior.lower()
+    if kind == "normal":
+        return pm.Normal(name, mu=0.0, sigma=scale, dims=dims)
+    if kind == "laplace":
+        return pm.Laplace(name, mu=0.0, b=scale, dims=dims)
+    return pm.Uniform(name, lower=-scale, upper=scale, dims=dims)
+
+
+def rationality(beta, *, name: str = "beta"):
+    """The rationality ``beta``: a fixed positive number, or a prior to register as ``name``.
+
+    ``beta`` may be a float > 0, or an unnamed positive distribution such as
+    ``pm.Gamma.dist(alpha=2, beta=0.5)`` or ``pm.HalfNormal.dist(5)``.
+    """
+    if _is_dist(beta):
+        if beta.type.ndim != 0:
+            raise ParameterError(f"a `beta` prior must be a scalar distribution, got shape ndim {beta.type.ndim}")
+        return pm.modelcontext(None).register_rv(beta, name)
+    return pt.constant(check_positive("beta", beta), name=name, dtype="float64")
