@@ -278,15 +278,21 @@ def policy_evaluation(world, policy, w) -> np.ndarray:
 
 
 def boltzmann_policy(Q, beta: float, action_mask=None) -> np.ndarray:
-    """Boltzmann (softmax) policy ``pi[s, a] ∝ exp(beta * Q[s, a])`` over available actions."""
+    """Boltzmann (softmax) policy ``pi[s, a] ∝ exp(beta * Q[s, a])`` over available actions.
+
+    Available actions are ``action_mask`` (the finite entries of ``Q`` by default). A row
+    with no available action (all ``-inf``, or all False in ``action_mask``, as for a
+    terminal goal state) is all zeros, without a warning: there is nothing to choose there.
+    """
     Q = np.asarray(Q, dtype=np.float64)
     if not (np.isfinite(beta) and beta > 0):
         raise ParameterError(f"`beta` must be a finite number > 0, got {beta!r}")
     mask = np.isfinite(Q) if action_mask is None else np.asarray(action_mask, dtype=bool)
     z = np.where(mask, beta * np.where(mask, Q, 0.0), -np.inf)
-    z = z - z.max(axis=1, keepdims=True)
-    p = np.exp(z)
-    return p / p.sum(axis=1, keepdims=True)
+    top = z.max(axis=1, keepdims=True)
+    p = np.exp(z - np.where(np.isfinite(top), top, 0.0))
+    total = p.sum(axis=1, keepdims=True)
+    return np.divide(p, total, out=np.zeros_like(p), where=total > 0)
 
 
 def uniform_policy(world) -> np.ndarray:
