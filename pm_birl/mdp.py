@@ -112,6 +112,7 @@ class CompiledMDP:
                 f"`indptr` must be an integer array of shape (S * A + 1,) = ({S * A + 1},), "
                 f"got {indptr.dtype} array of shape {indptr.shape}"
             )
+        indptr = indptr.astype(np.int64)  # before np.diff: an unsigned diff wraps instead of < 0
         if indptr[0] != 0 or np.any(np.diff(indptr) < 0):
             raise WorldError("`indptr` must start at 0 and never decrease")
         nnz = int(indptr[-1])
@@ -189,7 +190,11 @@ class CompiledMDP:
             starts = starts.astype(np.int64)
         set_(self, "start_states", np.ascontiguousarray(starts))
         for name in ("indptr", "indices", "probs", "features", "action_mask", "terminal", "start_states"):
-            getattr(self, name).setflags(write=False)
+            # a private copy: the checks above may have returned the caller's own array, which
+            # must neither be frozen here nor be able to change the validated MDP later
+            arr = np.array(getattr(self, name), copy=True)
+            arr.setflags(write=False)
+            set_(self, name, arr)
 
     # --- shapes -----------------------------------------------------------------------
     @property
