@@ -158,7 +158,7 @@ def demonstrate(
     world,
     w,
     *,
-    coverage: float = 1.0,
+    coverage: float | None = None,
     beta: float | None = None,
     n_trajectories: int | None = None,
     horizon: int | None = None,
@@ -180,8 +180,9 @@ def demonstrate(
     world : world or CompiledMDP
     w : array_like, shape (K,)
         True reward weights.
-    coverage : float
-        Fraction of non-terminal states that carry a demonstrated action, in ``(0, 1]``.
+    coverage : float, optional
+        Fraction of non-terminal states that carry a demonstrated action, in ``(0, 1]``;
+        1.0 (every non-terminal state) by default. Not allowed with ``n_trajectories``.
     beta : float, optional
         Rationality of a Boltzmann expert, ``P(a | s) ∝ exp(beta Q*(s, a))``; ``None`` for
         the optimal (greedy) expert.
@@ -197,7 +198,8 @@ def demonstrate(
     """
     mdp = as_mdp(world)
     rng = np.random.default_rng(rng)
-    coverage = check_fraction("coverage", coverage)
+    if coverage is not None:
+        coverage = check_fraction("coverage", coverage)
     if beta is not None:
         beta = check_positive("beta", beta)
     Q = optimal_q(mdp, w)
@@ -205,11 +207,11 @@ def demonstrate(
     if n_trajectories is None:
         if horizon is not None:
             raise ParameterError("`horizon` applies to trajectories: give `n_trajectories` too")
-        n = max(1, int(round(coverage * live.size)))
+        n = max(1, int(round((1.0 if coverage is None else coverage) * live.size)))
         states = np.sort(rng.choice(live, size=n, replace=False))
         actions = np.array([_choose_action(rng, Q[s], mdp.action_mask[s], beta) for s in states])
         return Demonstrations(states.astype(np.int64), actions.astype(np.int64))
-    if coverage != 1.0:
+    if coverage is not None:
         raise ParameterError("`coverage` applies to state-coverage demonstrations; do not combine it with `n_trajectories`")
     if isinstance(n_trajectories, bool) or not isinstance(n_trajectories, (int, np.integer)) or n_trajectories < 1:
         raise ParameterError(f"`n_trajectories` must be an integer >= 1, got {n_trajectories!r}")
