@@ -1,0 +1,124 @@
+"""Execute every notebook in ``notebooks/`` at a small size, in a kernel of this interpreter.
+
+Each notebook reads its run sizes from ``PM_BIRL_NB_*`` environment variables (full
+defaults otherwise); the kernel inherits the small values set here. After a notebook's own
+cells, a check cell is appended in memory (the stored notebook is not changed) that
+asserts on the notebook's results and prints them as JSON for the test to read.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
+NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
+
+#: Small run sizes for the test (the notebooks' defaults are the full sizes).
+SMALL_SIZES = {
+    "PM_BIRL_NB_SIZE": "5",
+    "PM_BIRL_NB_DRAWS": "100",
+    "PM_BIRL_NB_TUNE": "100",
+    "PM_BIRL_NB_CHAINS": "2",
+}
+
+#: Marker in front of the JSON line printed by the appended check cell.
+RESULT_MARK = "PM_BIRL_NB_RESULT "
+
+#: Runs in the kernel after every notebook: where the kernel runs.
+_COMMON_CHECK = """
+import json as _json, sys as _sys
+_result = {"executable": _sys.executable, "prefix": _sys.prefix}
+"""
+
+#: Extra assertions per notebook (file name -> code run after ``_COMMON_CHECK``).
+_CHECKS = {
+    "01_gridworld_boltzmann.ipynb": """
+import math as _math
+import xarray as _xr
+assert isinstance(idata, _xr.DataTree)
+for _g in ("posterior", "sample_stats", "observed_data", "log_likelihood"):
+    assert _g in idata.children, (_g, sorted(idata.children))
+assert idata["posterior"].sizes["chain"] == CHAINS and idata["posterior"].sizes["draw"] == DRAWS
+assert world.size == SIZE and world.n_features == 4 and world.slip == 0.1
+assert len(demos) == round(0.5 * SIZE * SIZE)
+assert 0.0 <= nevd < _math.inf
+assert -1.0 <= cosine <= 1.0
+assert 0.0 <= policy_acc <= 1.0
+assert 0.0 <= ppc_fraction <= 1.0 and 0.0 <= expected_fraction <= 1.0
+assert _math.isfinite(loo.elpd)
+assert diagnosis.n_chains == CHAINS and diagnosis.n_draws == DRAWS
+assert set(results) == {"nevd", "policy_accuracy", "centred_cosine", "elpd_loo",
+                        "ppc_fraction_reproduced", "converged"}
+_result.update({k: (bool(v) if isinstance(v, bool) else float(v)) for k, v in results.items()})
+""",
+}
+
+
+def _check_cell(name: str) -> str:
+    report = f"\nprint({RESULT_MARK!r} + _json.dumps(_result))\n"
+    return _COMMON_CHECK + _CHECKS.get(name, "") + report
+
+
+def _result(cell) -> dict:
+    for out in cell.get("outputs", []):
+        if out.get("output_type") == "stream" and out.get("name") == "stdout":
+            for line in out["text"].splitlines():
+                if line.startswith(RESULT_MARK):
+                    return json.loads(line[len(RESULT_MARK) :])
+    raise AssertionError(f"the check cell printed no result; its outputs: {cell.get('outputs')}")
+
+
+def test_notebooks_found():
+    assert NOTEBOOKS, f"no notebooks in {NOTEBOOK_DIR}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_notebook_is_stored_without_outputs(path):
+    import nbformat
+
+    nb = nbformat.read(path, as_version=4)
+    nbformat.validate(nb)
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type == "code":
+            assert not cell.outputs, f"{path.name}: cell {i} has stored outputs; clear them"
+            assert cell.execution_count is None, f"{path.name}: cell {i} has an execution count"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_notebook_executes(path, tmp_path, monkeypatch):
+    # Some jupyter_core versions warn (DeprecationWarning, an error under this suite's
+    # filterwarnings) unless the platformdirs paths are opted in before jupyter is imported.
+    monkeypatch.setenv("JUPYTER_PLATFORM_DIRS", "1")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    for key, value in SMALL_SIZES.items():
+        monkeypatch.setenv(key, value)
+    import nbclient
+    import nbformat
+
+    nb = nbformat.read(path, as_version=4)
+    nb.cells.append(nbformat.v4.new_code_cell(_check_cell(path.name)))
+    # The kernelspec "python3" launches "python -m ipykernel_launcher"; jupyter_client
+    # replaces "python" with sys.executable, so the kernel runs in this interpreter (checked
+    # below). The kernel inherits this process's environment, the sizes above included.
+    client = nbclient.NotebookClient(
+        nb,
+        kernel_name="python3",
+        timeout=600,
+        resources={"metadata": {"path": str(tmp_path)}},
+    )
+    try:
+        client.execute()
+    except nbclient.exceptions.CellExecutionError as exc:
+        pytest.fail(f"{path.name} failed:\n{exc}")
+
+    result = _result(nb.cells[-1])
+    assert result["executable"] == sys.executable
+    assert result["prefix"] == sys.prefix
+    if path.name == "01_gridworld_boltzmann.ipynb":
+        assert 0.0 <= result["nevd"]
+        assert -1.0 <= result["centred_cosine"] <= 1.0
+        assert 0.0 <= result["ppc_fraction_reproduced"] <= 1.0
