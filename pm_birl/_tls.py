@@ -23,7 +23,16 @@ import numba
 from numba import types
 from numba.extending import intrinsic
 
-__all__ = ["AVAILABLE", "make_key", "tls_get", "tls_set", "alloc", "release", "f64_view", "i64_view"]
+__all__ = [
+    "AVAILABLE",
+    "make_key",
+    "tls_get",
+    "tls_set",
+    "alloc",
+    "release",
+    "f64_view",
+    "i64_view",
+]
 
 AVAILABLE = sys.platform != "win32"
 _KEY_T = types.uint64 if sys.platform == "darwin" else types.uint32
@@ -107,7 +116,9 @@ def _create_key(destructor_address: int) -> int:
     libc.pthread_key_create.restype = ctypes.c_int
     status = libc.pthread_key_create(ctypes.byref(key), ctypes.c_void_p(destructor_address))
     if status != 0:
-        raise OSError(status, "pthread_key_create failed: no thread-local key for the policy cache")
+        raise OSError(
+            status, "pthread_key_create failed: no thread-local key for the policy cache"
+        )
     return int(key.value)
 
 

@@ -80,7 +80,9 @@ def as_index_array(
     bad = (arr < 0) | (arr >= upper)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise error(f"`{name}`[{i}] = {int(arr[i])} is out of range: expected 0 <= {what} < {upper}")
+        raise error(
+            f"`{name}`[{i}] = {int(arr[i])} is out of range: expected 0 <= {what} < {upper}"
+        )
     return np.ascontiguousarray(arr)
 
 

@@ -53,10 +53,16 @@ class Demonstrations:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        states = as_index_array("states", self.states, upper=_INT_MAX, error=DemonstrationError, what="state")
-        actions = as_index_array("actions", self.actions, upper=_INT_MAX, error=DemonstrationError, what="action")
+        states = as_index_array(
+            "states", self.states, upper=_INT_MAX, error=DemonstrationError, what="state"
+        )
+        actions = as_index_array(
+            "actions", self.actions, upper=_INT_MAX, error=DemonstrationError, what="action"
+        )
         if states.size == 0:
-            raise DemonstrationError("demonstrations are empty: give at least one (state, action) pair")
+            raise DemonstrationError(
+                "demonstrations are empty: give at least one (state, action) pair"
+            )
         if actions.shape != states.shape:
             raise DemonstrationError(
                 f"`actions` has {actions.shape[0]} entries but `states` has {states.shape[0]}: "
@@ -65,7 +71,9 @@ class Demonstrations:
         if self.trajectory is None:
             traj = np.arange(states.shape[0], dtype=np.int64)
         else:
-            traj = as_index_array("trajectory", self.trajectory, upper=_INT_MAX, error=DemonstrationError, what="id")
+            traj = as_index_array(
+                "trajectory", self.trajectory, upper=_INT_MAX, error=DemonstrationError, what="id"
+            )
             if traj.shape != states.shape:
                 raise DemonstrationError(
                     f"`trajectory` has {traj.shape[0]} entries but `states` has {states.shape[0]}"
@@ -76,7 +84,9 @@ class Demonstrations:
             set_(self, name, arr)
 
     @classmethod
-    def from_trajectories(cls, trajectories: Iterable[Sequence[tuple[int, int]]]) -> Demonstrations:
+    def from_trajectories(
+        cls, trajectories: Iterable[Sequence[tuple[int, int]]]
+    ) -> Demonstrations:
         """Build from a sequence of trajectories, each a sequence of ``(state, action)`` pairs."""
         states, actions, ids = [], [], []
         for i, traj in enumerate(trajectories):
@@ -109,25 +119,29 @@ class Demonstrations:
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise DemonstrationError(
-                f"`states`[{i}] = {int(self.states[i])} is out of range: the world has {S} states (0 <= s < {S})"
+                f"`states`[{i}] = {int(self.states[i])} is out of range: "
+                f"the world has {S} states (0 <= s < {S})"
             )
         bad = self.actions >= A
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise DemonstrationError(
-                f"`actions`[{i}] = {int(self.actions[i])} is out of range: the world has {A} action slots (0 <= a < {A})"
+                f"`actions`[{i}] = {int(self.actions[i])} is out of range: "
+                f"the world has {A} action slots (0 <= a < {A})"
             )
         term = mdp.terminal[self.states]
         if term.any():
             i = int(np.flatnonzero(term)[0])
             raise DemonstrationError(
-                f"pair {i} demonstrates an action in terminal state {int(self.states[i])}, where the episode has ended"
+                f"pair {i} demonstrates an action in terminal state {int(self.states[i])}, "
+                "where the episode has ended"
             )
         avail = mdp.action_mask[self.states, self.actions]
         if not avail.all():
             i = int(np.flatnonzero(~avail)[0])
             raise DemonstrationError(
-                f"pair {i}: action {int(self.actions[i])} is not available in state {int(self.states[i])} "
+                f"pair {i}: action {int(self.actions[i])} is not available in state "
+                f"{int(self.states[i])} "
                 f"(available: {np.flatnonzero(mdp.action_mask[self.states[i]]).tolist()})"
             )
         return self
@@ -135,7 +149,11 @@ class Demonstrations:
     def to_xarray(self) -> xr.Dataset:
         """The pairs as a Dataset with dim ``"demo"`` and variables state, action, trajectory."""
         return xr.Dataset(
-            {"state": ("demo", self.states), "action": ("demo", self.actions), "trajectory": ("demo", self.trajectory)},
+            {
+                "state": ("demo", self.states),
+                "action": ("demo", self.actions),
+                "trajectory": ("demo", self.trajectory),
+            },
             coords={"demo": np.arange(len(self))},
         )
 
@@ -212,11 +230,25 @@ def demonstrate(
         actions = np.array([_choose_action(rng, Q[s], mdp.action_mask[s], beta) for s in states])
         return Demonstrations(states.astype(np.int64), actions.astype(np.int64))
     if coverage is not None:
-        raise ParameterError("`coverage` applies to state-coverage demonstrations; do not combine it with `n_trajectories`")
-    if isinstance(n_trajectories, bool) or not isinstance(n_trajectories, (int, np.integer)) or n_trajectories < 1:
+        raise ParameterError(
+            "`coverage` applies to state-coverage demonstrations; "
+            "do not combine it with `n_trajectories`"
+        )
+    if (
+        isinstance(n_trajectories, bool)
+        or not isinstance(n_trajectories, (int, np.integer))
+        or n_trajectories < 1
+    ):
         raise ParameterError(f"`n_trajectories` must be an integer >= 1, got {n_trajectories!r}")
-    if horizon is None or isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
-        raise ParameterError(f"`horizon` must be an integer >= 1 with `n_trajectories`, got {horizon!r}")
+    if (
+        horizon is None
+        or isinstance(horizon, bool)
+        or not isinstance(horizon, (int, np.integer))
+        or horizon < 1
+    ):
+        raise ParameterError(
+            f"`horizon` must be an integer >= 1 with `n_trajectories`, got {horizon!r}"
+        )
     A = mdp.n_actions
     states, actions, ids = [], [], []
     for i in range(int(n_trajectories)):
@@ -231,6 +263,8 @@ def demonstrate(
             lo, hi = mdp.indptr[s * A + a], mdp.indptr[s * A + a + 1]
             s = int(rng.choice(mdp.indices[lo:hi], p=mdp.probs[lo:hi] / mdp.probs[lo:hi].sum()))
     if not states:
-        raise DemonstrationError("every rollout started in a terminal state: no pairs were demonstrated")
+        raise DemonstrationError(
+            "every rollout started in a terminal state: no pairs were demonstrated"
+        )
     return Demonstrations(np.array(states, dtype=np.int64), np.array(actions, dtype=np.int64),
                           np.array(ids, dtype=np.int64))  # fmt: skip

@@ -15,7 +15,8 @@ Index conventions
 controller graph has as many actions as outgoing controllers); the row of an unavailable
 pair is empty. ``terminal[s]`` marks absorbing goal states: the episode ends on arrival,
 so a terminal state has value 0 (a goal reward belongs on the edges into it) and its rows
-are empty. Every other available row sums to one. The reward is linear in the features, ``R[s, a] = features[s, a, :] @ w``, and
+are empty. Every other available row sums to one. The reward is linear in the features,
+``R[s, a] = features[s, a, :] @ w``, and
 
 .. math:: Q(s, a) = R(s, a) + \\gamma \\sum_{s'} P(s' \\mid s, a) \\max_{b} Q(s', b).
 """
@@ -86,11 +87,17 @@ class CompiledMDP:
         features = as_finite_float_array("features", self.features, ndim=3, error=WorldError)
         S, A, K = features.shape
         if S == 0 or A == 0 or K == 0:
-            raise WorldError(f"`features` must have shape (S, A, K) with S, A, K >= 1, got {features.shape}")
+            raise WorldError(
+                f"`features` must have shape (S, A, K) with S, A, K >= 1, got {features.shape}"
+            )
         set_(self, "features", features)
         set_(self, "discount", check_discount(self.discount, error=WorldError))
 
-        mask = np.ones((S, A), dtype=bool) if self.action_mask is None else np.asarray(self.action_mask)
+        mask = (
+            np.ones((S, A), dtype=bool)
+            if self.action_mask is None
+            else np.asarray(self.action_mask)
+        )
         if mask.shape != (S, A) or mask.dtype != bool:
             raise WorldError(
                 f"`action_mask` must be a boolean array of shape (S, A) = {(S, A)}, "
@@ -107,7 +114,11 @@ class CompiledMDP:
 
         indptr = np.asarray(self.indptr)
         indices = np.asarray(self.indices)
-        if indptr.ndim != 1 or indptr.shape[0] != S * A + 1 or not np.issubdtype(indptr.dtype, np.integer):
+        if (
+            indptr.ndim != 1
+            or indptr.shape[0] != S * A + 1
+            or not np.issubdtype(indptr.dtype, np.integer)
+        ):
             raise WorldError(
                 f"`indptr` must be an integer array of shape (S * A + 1,) = ({S * A + 1},), "
                 f"got {indptr.dtype} array of shape {indptr.shape}"
@@ -116,7 +127,11 @@ class CompiledMDP:
         if indptr[0] != 0 or np.any(np.diff(indptr) < 0):
             raise WorldError("`indptr` must start at 0 and never decrease")
         nnz = int(indptr[-1])
-        if indices.ndim != 1 or indices.shape[0] != nnz or not np.issubdtype(indices.dtype, np.integer):
+        if (
+            indices.ndim != 1
+            or indices.shape[0] != nnz
+            or not np.issubdtype(indices.dtype, np.integer)
+        ):
             raise WorldError(
                 f"`indices` must be an integer array of shape (indptr[-1],) = ({nnz},), "
                 f"got {indices.dtype} array of shape {indices.shape}"
@@ -127,7 +142,9 @@ class CompiledMDP:
         bad = (indices < 0) | (indices >= S)
         if bad.any():
             j = int(np.flatnonzero(bad)[0])
-            raise WorldError(f"`indices`[{j}] = {int(indices[j])} is not a state: expected 0 <= s' < {S}")
+            raise WorldError(
+                f"`indices`[{j}] = {int(indices[j])} is not a state: expected 0 <= s' < {S}"
+            )
         if (probs < 0).any():
             j = int(np.flatnonzero(probs < 0)[0])
             row = int(np.searchsorted(indptr, j, side="right") - 1)
@@ -166,7 +183,9 @@ class CompiledMDP:
                 "give it a controller or mark it terminal"
             )
 
-        names = [f"f{k}" for k in range(K)] if self.feature_names is None else list(self.feature_names)
+        names = (
+            [f"f{k}" for k in range(K)] if self.feature_names is None else list(self.feature_names)
+        )
         if len(names) != K or len(set(names)) != K or not all(isinstance(n, str) for n in names):
             raise WorldError(
                 f"`feature_names` must be {K} distinct strings (one per feature), got {names!r}"
@@ -186,10 +205,20 @@ class CompiledMDP:
             bad = (starts < 0) | (starts >= S)
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
-                raise WorldError(f"`start_states`[{i}] = {int(starts[i])} is not a state (0 <= s < {S})")
+                raise WorldError(
+                    f"`start_states`[{i}] = {int(starts[i])} is not a state (0 <= s < {S})"
+                )
             starts = starts.astype(np.int64)
         set_(self, "start_states", np.ascontiguousarray(starts))
-        for name in ("indptr", "indices", "probs", "features", "action_mask", "terminal", "start_states"):
+        for name in (
+            "indptr",
+            "indices",
+            "probs",
+            "features",
+            "action_mask",
+            "terminal",
+            "start_states",
+        ):
             # a private copy: the checks above may have returned the caller's own array, which
             # must neither be frozen here nor be able to change the validated MDP later
             arr = np.array(getattr(self, name), copy=True)
@@ -222,7 +251,8 @@ class CompiledMDP:
         """The transitions as a SciPy CSR array of shape ``(S * A, S)``."""
         if self._csr is None:
             m = sp.csr_array(
-                (self.probs, self.indices, self.indptr), shape=(self.n_states * self.n_actions, self.n_states)
+                (self.probs, self.indices, self.indptr),
+                shape=(self.n_states * self.n_actions, self.n_states),
             )
             object.__setattr__(self, "_csr", m)
         return self._csr
@@ -231,7 +261,9 @@ class CompiledMDP:
         """Reward ``R[s, a] = features[s, a] @ w`` for weights ``w`` of shape ``(K,)``."""
         w = as_finite_float_array("w", w, ndim=1, error=WorldError)
         if w.shape[0] != self.n_features:
-            raise WorldError(f"`w` must have shape ({self.n_features},) (one weight per feature), got {w.shape}")
+            raise WorldError(
+                f"`w` must have shape ({self.n_features},) (one weight per feature), got {w.shape}"
+            )
         return self.features @ w
 
     def features_xarray(self) -> xr.DataArray:

@@ -23,12 +23,16 @@ PRIORS = ("normal", "laplace", "uniform")
 
 
 def _is_dist(value) -> bool:
-    return isinstance(value, TensorVariable) and value.owner is not None and hasattr(
-        value.owner.op, "ndim_supp"
+    return (
+        isinstance(value, TensorVariable)
+        and value.owner is not None
+        and hasattr(value.owner.op, "ndim_supp")
     )
 
 
-def weight_prior(name: str, prior, *, scale: float, n_features: int, dims: str = "feature") -> TensorVariable:
+def weight_prior(
+    name: str, prior, *, scale: float, n_features: int, dims: str = "feature"
+) -> TensorVariable:
     """Create the weight variable ``name`` with ``dims`` in the current model.
 
     Parameters
@@ -46,13 +50,15 @@ def weight_prior(name: str, prior, *, scale: float, n_features: int, dims: str =
     if _is_dist(prior):
         if prior.type.ndim != 1 or prior.type.shape[0] not in (None, n_features):
             raise ParameterError(
-                f"`prior` must be a distribution of shape ({n_features},), one weight per feature, "
+                f"`prior` must be a distribution of shape ({n_features},), "
+                "one weight per feature, "
                 f"got shape {prior.type.shape}; use e.g. pm.Normal.dist(0, 1, shape={n_features})"
             )
         return pm.modelcontext(None).register_rv(prior, name, dims=dims)
     if not isinstance(prior, str) or prior.lower() not in PRIORS:
         raise ParameterError(
-            f"`prior` must be one of {PRIORS} or an unnamed PyMC distribution (pm.<Dist>.dist(...)), "
+            f"`prior` must be one of {PRIORS} or an unnamed PyMC distribution "
+            "(pm.<Dist>.dist(...)), "
             f"got {prior!r}"
         )
     scale = check_positive("prior_scale", scale)
@@ -72,6 +78,8 @@ def rationality(beta, *, name: str = "beta"):
     """
     if _is_dist(beta):
         if beta.type.ndim != 0:
-            raise ParameterError(f"a `beta` prior must be a scalar distribution, got shape ndim {beta.type.ndim}")
+            raise ParameterError(
+                f"a `beta` prior must be a scalar distribution, got shape ndim {beta.type.ndim}"
+            )
         return pm.modelcontext(None).register_rv(beta, name)
     return pt.constant(check_positive("beta", beta), name=name, dtype="float64")

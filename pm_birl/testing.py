@@ -93,7 +93,7 @@ def dense_optimal_q(mdp: CompiledMDP, w, *, max_iter: int = 1000) -> np.ndarray:
     Terminal states have value 0 and unavailable actions ``-inf``, as in the planner.
     """
     w = np.asarray(w, dtype=np.float64)
-    S, A = mdp.n_states, mdp.n_actions
+    S = mdp.n_states
     P = dense_transitions(mdp)
     P[mdp.terminal] = 0.0
     P[:, :, mdp.terminal] = 0.0  # arriving in a terminal state ends the episode

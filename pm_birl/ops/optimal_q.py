@@ -16,12 +16,11 @@ through the per-thread policy cache of :mod:`pm_birl.ops.policy_cache`.
 
 from __future__ import annotations
 
-import hashlib
-import inspect
 from typing import NamedTuple
 
 import numpy as np
 import pytensor.tensor as pt
+from numba import types
 from pytensor.gradient import disconnected_type, grad_not_implemented
 from pytensor.graph import Apply, Op
 from pytensor.link.numba.dispatch.basic import numba_njit, register_funcify_and_cache_key
@@ -30,7 +29,7 @@ from pytensor.tensor.type import tensor
 from pm_birl import _tls
 from pm_birl.mdp import CompiledMDP
 from pm_birl.ops import policy_cache
-from pm_birl.planning import DENSE_MAX_STATES, kernels
+from pm_birl.planning import DENSE_MAX_STATES
 
 __all__ = ["OptimalQ", "MDPTensors", "mdp_tensors", "optimal_q", "optimal_q_and_psi"]
 
@@ -47,10 +46,6 @@ _SPEC = {
 _SAFE_CASTS = {("float64", d) for d in ("float32", "int8", "int16", "int32", "int64", "uint8")} | {
     ("int64", d) for d in ("int8", "int16", "int32", "uint8", "uint16", "uint32")
 }
-# Kernels compiled into the numba implementation: their source is part of its cache key.
-_SOURCE_HASH = hashlib.sha256(
-    b"".join(inspect.getsource(m).encode() for m in (kernels, policy_cache, _tls))
-).hexdigest()[:16]
 
 
 class OptimalQ(Op):
@@ -104,10 +99,14 @@ class OptimalQ(Op):
             dtype, ndim = _SPEC[name]
             var = pt.as_tensor_variable(value)
             if var.type.ndim != ndim:
-                raise TypeError(f"OptimalQ: `{name}` must be {ndim}-D, got {var.type.ndim}-D ({var.type})")
+                raise TypeError(
+                    f"OptimalQ: `{name}` must be {ndim}-D, got {var.type.ndim}-D ({var.type})"
+                )
             if var.type.dtype != dtype:
                 if (dtype, var.type.dtype) not in _SAFE_CASTS:
-                    raise TypeError(f"OptimalQ: `{name}` must have dtype {dtype}, got {var.type.dtype}")
+                    raise TypeError(
+                        f"OptimalQ: `{name}` must have dtype {dtype}, got {var.type.dtype}"
+                    )
                 var = pt.cast(var, dtype)
             converted.append(var)
         features = converted[1]
@@ -157,18 +156,39 @@ class OptimalQ(Op):
         ]
 
 
+_solve_symbol = types.ExternalFunction(policy_cache.SOLVE_SYMBOL, policy_cache.SOLVE_SIGNATURE)
+
+
 @register_funcify_and_cache_key(OptimalQ)
 def _numba_funcify_optimal_q(op: OptimalQ, node=None, **kwargs):
     key = policy_cache.KEY
-    use_cache = op.cache and _tls.AVAILABLE
+    use_cache = 1 if (op.cache and _tls.AVAILABLE) else 0
     discount, dense_max, tol = op.discount, op.dense_max_states, op.tol
-    solve = policy_cache.solve
+    solve = _solve_symbol
+    ptr = _tls._as_voidptr
 
     @numba_njit
     def optimal_q_numba(w, features, indptr, indices, probs, action_mask, terminal):
-        return solve(key, use_cache, w, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol)
+        w = np.ascontiguousarray(w)
+        features = np.ascontiguousarray(features)
+        indptr = np.ascontiguousarray(indptr)
+        indices = np.ascontiguousarray(indices)
+        probs = np.ascontiguousarray(probs)
+        action_mask = np.ascontiguousarray(action_mask)
+        terminal = np.ascontiguousarray(terminal)
+        S, A, K = features.shape
+        Q = np.empty((S, A))
+        psi = np.empty((S, A, K))
+        solve(
+            key, use_cache, ptr(w.ctypes.data), ptr(features.ctypes.data), S, A, K,
+            ptr(indptr.ctypes.data), ptr(indices.ctypes.data), indices.shape[0],
+            ptr(probs.ctypes.data), ptr(action_mask.ctypes.data), ptr(terminal.ctypes.data),
+            discount, dense_max, tol, ptr(Q.ctypes.data), ptr(psi.ctypes.data),
+        )  # fmt: skip
+        return Q, psi
 
-    cache_key = f"pm_birl.OptimalQ_{_SOURCE_HASH}_{discount!r}_{use_cache}_{dense_max}_{tol!r}_{key}"
+    props = f"{discount!r}_{use_cache}_{dense_max}_{tol!r}_{key}"
+    cache_key = f"pm_birl.OptimalQ_{policy_cache.SOLVE_SYMBOL}_{props}"
     return optimal_q_numba, cache_key
 
 
@@ -210,7 +230,9 @@ def _as_tensors(mdp) -> MDPTensors:
     )
 
 
-def optimal_q_and_psi(w, mdp, *, cache: bool = True) -> tuple[pt.TensorVariable, pt.TensorVariable]:
+def optimal_q_and_psi(
+    w, mdp, *, cache: bool = True
+) -> tuple[pt.TensorVariable, pt.TensorVariable]:
     """Symbolic ``Q*[s, a]`` and successor features ``psi[s, a, k]`` of ``features @ w``.
 
     Parameters

@@ -20,14 +20,27 @@ action_mask, terminal, pi, psi`` (integers stored exactly as float64).
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
+import llvmlite.binding as llvm
 import numba
 import numpy as np
 from numba import types
 
 from pm_birl import _tls
-from pm_birl.planning.kernels import greedy, is_greedy, policy_iteration
+from pm_birl.planning import kernels as _kernels
+from pm_birl.planning.kernels import greedy, improve, is_greedy, policy_iteration
 
-__all__ = ["N_SLOTS", "KEY", "solve", "cache_stats", "clear_cache"]
+__all__ = [
+    "N_SLOTS",
+    "KEY",
+    "SOLVE_SYMBOL",
+    "SOLVE_SIGNATURE",
+    "solve",
+    "cache_stats",
+    "clear_cache",
+]
 
 N_SLOTS = 8
 _DIR_HEADER = 8
@@ -119,10 +132,14 @@ def _find(d, features, indptr, indices, probs, action_mask, terminal, discount):
 
 
 @_jit
-def _store(d, slot, clock, features, indptr, indices, probs, action_mask, terminal, discount, pi, psi):
+def _store(
+    d, slot, clock, features, indptr, indices, probs, action_mask, terminal, discount, pi, psi
+):
     S, A, K = features.shape
     nnz = indices.shape[0]
-    o_indptr, o_indices, o_probs, o_feat, o_mask, o_term, o_pi, o_psi, total = _offsets(S, A, K, nnz)
+    o_indptr, o_indices, o_probs, o_feat, o_mask, o_term, o_pi, o_psi, total = _offsets(
+        S, A, K, nnz
+    )
     if slot < 0:
         oldest = clock + 1
         for i in range(d[0]):
@@ -179,7 +196,9 @@ def _zero_unavailable(Q, action_mask, terminal):
 
 
 @_jit
-def _solve_from(w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol):
+def _solve_from(
+    w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol
+):
     return policy_iteration(
         w, pi0, indptr, indices, probs, features, action_mask, terminal, discount,
         dense_max, tol, 1_000_000, 100_000,
@@ -198,7 +217,20 @@ def _myopic_policy(w, features, action_mask, terminal):
 
 
 @_jit
-def solve(key, use_cache, w, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol):
+def solve(
+    key,
+    use_cache,
+    w,
+    features,
+    indptr,
+    indices,
+    probs,
+    action_mask,
+    terminal,
+    discount,
+    dense_max,
+    tol,
+):
     """``(Q*, psi)`` for ``R = features @ w``, through the calling thread's cache if ``use_cache``.
 
     ``Q*[s, a]`` is returned with 0 (not ``-inf``) for unavailable pairs and terminal
@@ -208,12 +240,36 @@ def solve(key, use_cache, w, features, indptr, indices, probs, action_mask, term
     S, A, K = features.shape
     if not use_cache or key < 0:
         pi0 = _myopic_policy(w, features, action_mask, terminal)
-        pi, psi, Q, _ = _solve_from(w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol)
+        pi, psi, Q, _ = _solve_from(
+            w,
+            pi0,
+            features,
+            indptr,
+            indices,
+            probs,
+            action_mask,
+            terminal,
+            discount,
+            dense_max,
+            tol,
+        )
         return _zero_unavailable(Q, action_mask, terminal), psi
     d, ok = _directory(key)
     if not ok:  # out of memory for the directory: solve without the cache
         pi0 = _myopic_policy(w, features, action_mask, terminal)
-        pi, psi, Q, _ = _solve_from(w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol)
+        pi, psi, Q, _ = _solve_from(
+            w,
+            pi0,
+            features,
+            indptr,
+            indices,
+            probs,
+            action_mask,
+            terminal,
+            discount,
+            dense_max,
+            tol,
+        )
         return _zero_unavailable(Q, action_mask, terminal), psi
     d[1] += 1
     clock = d[1]
@@ -247,12 +303,19 @@ def solve(key, use_cache, w, features, indptr, indices, probs, action_mask, term
             e[1] = clock
             d[2] += 1
             return _zero_unavailable(Q, action_mask, terminal), psi
+        # Q^pi at the new w is at hand: take the first improvement step from it, so that
+        # policy iteration starts by evaluating the improved policy, not pi again.
+        improve(Q, pi0, action_mask, terminal, 1e-12 * (1.0 + scale))
     else:
         pi0 = _myopic_policy(w, features, action_mask, terminal)
     d[3] += 1
-    pi, psi, Q, steps = _solve_from(w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol)
+    pi, psi, Q, steps = _solve_from(
+        w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol
+    )
     d[4] += steps
-    _store(d, slot, clock, features, indptr, indices, probs, action_mask, terminal, discount, pi, psi)
+    _store(
+        d, slot, clock, features, indptr, indices, probs, action_mask, terminal, discount, pi, psi
+    )
     return _zero_unavailable(Q, action_mask, terminal), psi
 
 
@@ -286,6 +349,47 @@ def _clear(key):
         d[i] = 0
 
 
+#: C signature of :func:`_solve_c`: ``(key, use_cache, w, features, S, A, K, indptr,
+#: indices, nnz, probs, action_mask, terminal, discount, dense_max, tol, Q_out, psi_out)``.
+SOLVE_SIGNATURE = types.void(
+    types.int64, types.int64, types.voidptr, types.voidptr, types.int64, types.int64, types.int64,
+    types.voidptr, types.voidptr, types.int64, types.voidptr, types.voidptr, types.voidptr,
+    types.float64, types.int64, types.float64, types.voidptr, types.voidptr,
+)  # fmt: skip
+
+
+@numba.cfunc(SOLVE_SIGNATURE, cache=True)
+def _solve_c(key, use_cache, w_p, feat_p, S, A, K, indptr_p, indices_p, nnz, probs_p, mask_p,
+             term_p, discount, dense_max, tol, q_out, psi_out):  # fmt: skip
+    w = numba.carray(w_p, (K,), np.float64)
+    features = numba.carray(feat_p, (S, A, K), np.float64)
+    indptr = numba.carray(indptr_p, (S * A + 1,), np.int64)
+    indices = numba.carray(indices_p, (nnz,), np.int64)
+    probs = numba.carray(probs_p, (nnz,), np.float64)
+    action_mask = numba.carray(mask_p, (S, A), np.bool_)
+    terminal = numba.carray(term_p, (S,), np.bool_)
+    Q, psi = solve(key, use_cache != 0, w, features, indptr, indices, probs, action_mask, terminal,
+                   discount, dense_max, tol)  # fmt: skip
+    Qo = numba.carray(q_out, (S, A), np.float64)
+    psio = numba.carray(psi_out, (S, A, K), np.float64)
+    Qo[:, :] = Q
+    psio[:, :, :] = psi
+
+
+_SOURCE_HASH = hashlib.sha256(
+    b"".join(Path(m.__file__).read_bytes() for m in (_tls, _kernels)) + Path(__file__).read_bytes()
+).hexdigest()[:16]
+
+#: Process-wide symbol under which :func:`_solve_c` is registered with LLVM. Compiled
+#: model graphs call the planner through this symbol (``types.ExternalFunction``), so the
+#: planner's machine code is linked once, not re-optimised into every logp function, and
+#: the graphs stay disk-cacheable (the symbol, unlike an address, is the same in every
+#: process). The name carries a hash of the kernels' source, so a stale cached graph can
+#: never call a changed planner.
+SOLVE_SYMBOL = f"pm_birl_optimal_q_{_SOURCE_HASH}"
+llvm.add_symbol(SOLVE_SYMBOL, _solve_c.address)
+
+
 def cache_stats() -> dict[str, int]:
     """Counters of the calling thread's policy cache.
 
@@ -297,7 +401,12 @@ def cache_stats() -> dict[str, int]:
         and ``entries`` (worlds currently cached).
     """
     hits, misses, steps, used = _stats(KEY)
-    return {"hits": int(hits), "misses": int(misses), "policy_steps": int(steps), "entries": int(used)}
+    return {
+        "hits": int(hits),
+        "misses": int(misses),
+        "policy_steps": int(steps),
+        "entries": int(used),
+    }
 
 
 def clear_cache() -> None:

@@ -263,7 +263,9 @@ def policy_evaluation(world, policy, w) -> np.ndarray:
     else:
         probs = as_finite_float_array("policy", arr, ndim=2, error=WorldError)
         if probs.shape != (S, A):
-            raise WorldError(f"a stochastic `policy` must have shape (S, A) = {(S, A)}, got {probs.shape}")
+            raise WorldError(
+                f"a stochastic `policy` must have shape (S, A) = {(S, A)}, got {probs.shape}"
+            )
         if (probs < 0).any() or (probs[~mdp.action_mask] != 0).any():
             raise WorldError("a stochastic `policy` must be >= 0 and 0 on unavailable actions")
         live = ~mdp.terminal

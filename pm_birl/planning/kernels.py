@@ -24,6 +24,7 @@ __all__ = [
     "greedy",
     "is_greedy",
     "value_iteration",
+    "profile_solve",
     "evaluate_dense",
     "evaluate_iterative",
     "evaluate",
@@ -144,15 +145,87 @@ def _policy_rhs(pi, rhs, terminal):
 
 
 @_jit
-def evaluate_dense(pi, indptr, indices, probs, rhs, terminal, discount):
-    """Solve ``(I - discount P_pi) X = rhs_pi`` densely; ``rhs[s, a, c]``, returns ``X[s, c]``.
+def matrix_profile(M):
+    """``(rowmax, colmax)``: the last nonzero column of each row and row of each column."""
+    n = M.shape[0]
+    rowmax = np.zeros(n, dtype=np.int64)
+    colmax = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        for j in range(n):
+            if M[i, j] != 0.0:
+                if j > rowmax[i]:
+                    rowmax[i] = j
+                if i > colmax[j]:
+                    colmax[j] = i
+    return rowmax, colmax
 
-    Terminal states have ``X = 0``. Costs ``O(S^3)``: use for small ``S`` only.
+
+@_jit
+def profile_work(rowmax, colmax):
+    """Multiply-adds of :func:`profile_solve` for a profile, if fill-in did not widen it."""
+    work = 0
+    for k in range(rowmax.shape[0]):
+        work += (colmax[k] - k) * (rowmax[k] - k)
+    return work
+
+
+@_jit
+def profile_solve(M, B, rowmax, colmax):
+    """Solve ``M X = B`` in place by Gaussian elimination without pivoting, within the profile.
+
+    ``M`` must be strictly diagonally dominant by rows, as ``I - discount * P_pi`` is for
+    ``discount < 1``: elimination without pivoting is then stable (growth factor <= 2) and
+    its Schur complements stay dominant. Work is restricted to the matrix profile (the
+    columns up to the last nonzero of each row, ``rowmax``, the rows down to the last
+    nonzero of each column, ``colmax``, both as given by :func:`matrix_profile`, widened by
+    fill-in as elimination proceeds), so banded worlds such as grids cost ``O(S b^2)`` for band
+    ``b`` instead of ``O(S^3)``. ``M`` is overwritten by ``U`` and ``B`` by ``X``.
+    """
+    n = M.shape[0]
+    m = B.shape[1]
+    rowmax = rowmax.copy()
+    colmax = colmax.copy()
+    for k in range(n):
+        inv = 1.0 / M[k, k]
+        ck = rowmax[k]
+        for i in range(k + 1, colmax[k] + 1):
+            f = M[i, k]
+            if f == 0.0:
+                continue
+            f *= inv
+            M[i, k] = 0.0
+            for j in range(k + 1, ck + 1):
+                M[i, j] -= f * M[k, j]
+                if colmax[j] < i:
+                    colmax[j] = i
+            if ck > rowmax[i]:
+                rowmax[i] = ck
+            for c in range(m):
+                B[i, c] -= f * B[k, c]
+    for k in range(n - 1, -1, -1):
+        inv = 1.0 / M[k, k]
+        for c in range(m):
+            acc = B[k, c]
+            for j in range(k + 1, rowmax[k] + 1):
+                acc -= M[k, j] * B[j, c]
+            B[k, c] = acc * inv
+    return B
+
+
+@_jit
+def evaluate_dense(pi, indptr, indices, probs, rhs, terminal, discount):
+    """Solve ``(I - discount P_pi) X = rhs_pi`` directly; ``rhs[s, a, c]``, returns ``X[s, c]``.
+
+    Terminal states have ``X = 0``. Stores an ``S x S`` matrix and costs up to ``O(S^3)``
+    (much less for banded worlds, see :func:`profile_solve`): use for small ``S`` only.
     """
     S, A, m = rhs.shape
-    M = np.eye(S)
+    M = np.zeros((S, S))
+    rowmax = np.arange(S)
+    colmax = np.arange(S)
     b = _policy_rhs(pi, rhs, terminal)
     for s in range(S):
+        M[s, s] = 1.0
         if terminal[s]:
             continue
         r = s * A + pi[s]
@@ -160,12 +233,18 @@ def evaluate_dense(pi, indptr, indices, probs, rhs, terminal, discount):
             sp = indices[j]
             if not terminal[sp]:
                 M[s, sp] -= discount * probs[j]
-    return np.linalg.solve(M, b)
+                if sp > rowmax[s]:
+                    rowmax[s] = sp
+                if s > colmax[sp]:
+                    colmax[sp] = s
+    if profile_work(rowmax, colmax) * 8 < S * S * S:
+        return profile_solve(M, b, rowmax, colmax)
+    return np.linalg.solve(M, b)  # a wide profile: LAPACK's blocked LU is faster
 
 
 @_jit
 def evaluate_iterative(pi, indptr, indices, probs, rhs, terminal, discount, tol, max_iter, X0):
-    """Gauss-Seidel sweeps for ``X = rhs_pi + discount P_pi X`` until within ``tol`` of the fix point.
+    """Gauss-Seidel sweeps for ``X = rhs_pi + discount P_pi X`` until ``tol`` from the fixed point.
 
     Returns ``(X, n_sweeps)``; no ``S x S`` matrix is formed.
     """
@@ -199,12 +278,16 @@ def evaluate_iterative(pi, indptr, indices, probs, rhs, terminal, discount, tol,
 
 
 @_jit
-def evaluate(pi, indptr, indices, probs, rhs, terminal, discount, dense_max_states, tol, max_iter, X0):
-    """Policy evaluation of ``rhs`` columns: dense for ``S <= dense_max_states``, else iterative."""
+def evaluate(
+    pi, indptr, indices, probs, rhs, terminal, discount, dense_max_states, tol, max_iter, X0
+):
+    """Evaluate ``rhs`` columns: a direct solve if ``S <= dense_max_states``, else iterative."""
     S = rhs.shape[0]
     if S <= dense_max_states:
         return evaluate_dense(pi, indptr, indices, probs, rhs, terminal, discount)
-    X, _ = evaluate_iterative(pi, indptr, indices, probs, rhs, terminal, discount, tol, max_iter, X0)
+    X, _ = evaluate_iterative(
+        pi, indptr, indices, probs, rhs, terminal, discount, tol, max_iter, X0
+    )
     return X
 
 
@@ -232,7 +315,17 @@ def _lift(X, indptr, indices, probs, rhs, action_mask, terminal, discount):
 
 @_jit
 def successor_features(
-    pi, indptr, indices, probs, features, action_mask, terminal, discount, dense_max_states, tol, max_iter
+    pi,
+    indptr,
+    indices,
+    probs,
+    features,
+    action_mask,
+    terminal,
+    discount,
+    dense_max_states,
+    tol,
+    max_iter,
 ):
     """Successor features ``psi[s, a, k]`` of the deterministic policy ``pi``.
 
@@ -240,7 +333,19 @@ def successor_features(
     """
     S, A, K = features.shape
     X0 = np.zeros((S, K))
-    X = evaluate(pi, indptr, indices, probs, features, terminal, discount, dense_max_states, tol, max_iter, X0)
+    X = evaluate(
+        pi,
+        indptr,
+        indices,
+        probs,
+        features,
+        terminal,
+        discount,
+        dense_max_states,
+        tol,
+        max_iter,
+        X0,
+    )
     return _lift(X, indptr, indices, probs, features, action_mask, terminal, discount)
 
 
@@ -314,7 +419,19 @@ def policy_iteration(
     steps = 0
     for it in range(max_policy_iter):
         steps = it + 1
-        X = evaluate(pi, indptr, indices, probs, features, terminal, discount, dense_max_states, tol, max_iter, X)
+        X = evaluate(
+            pi,
+            indptr,
+            indices,
+            probs,
+            features,
+            terminal,
+            discount,
+            dense_max_states,
+            tol,
+            max_iter,
+            X,
+        )
         psi = _lift(X, indptr, indices, probs, features, action_mask, terminal, discount)
         Q = q_from_psi(psi, w, action_mask, terminal)
         scale = 0.0
