@@ -41,7 +41,7 @@ def weight_prior(
         Variable name (``"w"``).
     prior : str or distribution
         One of :data:`PRIORS`, or an unnamed distribution from ``pm.<Dist>.dist(...)``
-        whose shape broadcasts to ``(n_features,)``.
+        of shape ``(n_features,)`` (one weight per feature).
     scale : float
         Scale of a named prior (sigma, b, or the half-width of the box).
     n_features : int
