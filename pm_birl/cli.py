@@ -1,0 +1,179 @@
+"""The ``pm-birl`` command line.
+
+::
+
+    pm-birl [-v] demo [--seed N] [--draws N] [--tune N] [--chains N]
+                      [--json PATH] [--png PATH] [--progress]
+    pm-birl [-v] fit CARD [--json PATH] [--png PATH] [--progress]
+    pm-birl --version
+
+``demo`` runs the standard experiment (the defaults of
+:class:`~pm_birl.experiments.GridworldExperiment`, the same as
+``models/gridworld-boltzmann.toml``: an 8x8 grid world with 4 features, 50% state
+coverage by an optimal expert, ``beta = 5``, 4 chains of 1000 + 1000); ``fit`` runs a
+model card (:mod:`pm_birl.cards`). Both print the ArviZ summary of ``w``, the
+convergence :class:`~pm_birl.Diagnosis` and the recovery metrics, write the reward
+heatmap PNG (``demo``: ``pm-birl-demo.png`` in the current directory; ``fit``: the
+card's ``[output] png``, if any; ``--png`` overrides both) and, with ``--json``, the
+figures of :meth:`~pm_birl.experiments.ExperimentResult.to_dict`. ``--progress`` shows
+the sampler's progress bar and ``-v`` logs pm_birl's progress to stderr; convergence
+failures are logged as a warning either way.
+
+Exit status: 0 after a run (whether or not the convergence checks passed: read the
+diagnosis), 2 for bad input -- a usage error, or a :class:`~pm_birl.PMBirlError` such as
+a bad card, reported as one line ``pm-birl: error: ...`` on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from pm_birl.errors import PMBirlError
+
+__all__ = ["main"]
+
+_DEMO_PNG = "pm-birl-demo.png"
+
+
+def _parser() -> argparse.ArgumentParser:
+    from pm_birl import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="pm-birl",
+        description="Bayesian inverse reinforcement learning as PyMC models.",
+    )
+    parser.add_argument("--version", action="version", version=f"pm-birl {__version__}")
+    parser.add_argument(
+        "-v", "--verbose", action="store_true", help="log progress (INFO) to stderr"
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    def outputs(p: argparse.ArgumentParser, png_help: str) -> None:
+        p.add_argument("--json", metavar="PATH", type=Path, help="write the figures as JSON")
+        p.add_argument("--png", metavar="PATH", type=Path, help=png_help)
+        p.add_argument("--progress", action="store_true", help="show the sampler progress bar")
+
+    demo = sub.add_parser(
+        "demo",
+        help="run the standard 8x8 grid-world experiment",
+        description=(
+            "Run the standard experiment: 8x8 grid world, 4 features, slip 0.1, discount "
+            "0.95, 50%% state coverage by an optimal expert, Boltzmann likelihood with "
+            "beta 5 and a N(0, 1) prior, 4 chains x (1000 tune + 1000 draws)."
+        ),
+    )
+    demo.add_argument("--seed", type=int, default=0, metavar="N", help="seed (default 0)")
+    demo.add_argument("--draws", type=int, default=1000, metavar="N", help="draws per chain")
+    demo.add_argument("--tune", type=int, default=1000, metavar="N", help="tuning steps")
+    demo.add_argument("--chains", type=int, default=4, metavar="N", help="number of chains")
+    outputs(demo, f"write the reward heatmap here (default {_DEMO_PNG})")
+
+    fit = sub.add_parser(
+        "fit",
+        help="run a model card",
+        description="Run the experiment of a model card (a TOML file, see pm_birl.cards).",
+    )
+    fit.add_argument("card", type=Path, metavar="CARD", help="model card (.toml)")
+    outputs(fit, "write the reward heatmap here (default: the card's [output] png)")
+    return parser
+
+
+def _report(result, *, json_path: Path | None, png_path: Path | None) -> None:
+    print("Posterior of w:")
+    print(result.summary())
+    print()
+    print(repr(result.diagnosis))
+    print()
+    print("Recovery metrics (posterior mean of w):")
+    for key, value in result.metrics.items():
+        print(f"  {key:<16} {value:.4f}")
+    sample = "n/a" if result.sample_seconds is None else f"{result.sample_seconds:.1f} s"
+    print(f"  {'seconds':<16} {result.seconds:.1f} (sampling {sample})")
+    if png_path is not None:
+        print(f"wrote {result.plot(png_path)}")
+    if json_path is not None:
+        json_path.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+        print(f"wrote {json_path}")
+
+
+def _run(args: argparse.Namespace) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+    from pm_birl.cards import read_card
+    from pm_birl.experiments import GridworldExperiment, run_experiment
+
+    if args.command == "demo":
+        exp = GridworldExperiment(
+            seed=args.seed, draws=args.draws, tune=args.tune, chains=args.chains
+        )
+        png = args.png if args.png is not None else Path(_DEMO_PNG)
+    else:
+        card = read_card(args.card)
+        exp = card.experiment
+        png = args.png if args.png is not None else card.png
+    for path in (args.json, png):  # fail before the fit, not after it
+        if path is not None and not path.parent.is_dir():
+            raise OSError(
+                f"cannot write {str(path)!r}: directory {str(path.parent)!r} does not exist"
+            )
+    shown = ", ".join(
+        f"{f.name}={getattr(exp, f.name)!r}"
+        for f in dataclasses.fields(exp)
+        if getattr(exp, f.name) != f.default
+    )
+    print(f"pm-birl {args.command}: GridworldExperiment({shown})", flush=True)
+    result = run_experiment(exp, progressbar=args.progress)
+    _report(result, json_path=args.json, png_path=png)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``pm-birl`` command line.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments without the program name; ``sys.argv[1:]`` by default.
+
+    Returns
+    -------
+    int
+        Exit status: 0 on success, 2 for a usage error or a :class:`~pm_birl.PMBirlError`
+        (printed as ``pm-birl: error: <message>`` on stderr, without a traceback) or an
+        output file that cannot be written.
+    """
+    parser = _parser()
+    try:
+        args = parser.parse_args(None if argv is None else list(argv))
+    except SystemExit as exc:  # --help, --version and usage errors
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    # pm_birl's own log records (PyMC logs through its own handler) go to stderr for the
+    # duration of the command
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("pm-birl: %(levelname)s: %(message)s"))
+    handler.setLevel(logging.INFO if args.verbose else logging.WARNING)
+    package_logger = logging.getLogger("pm_birl")
+    old_level = package_logger.level
+    package_logger.addHandler(handler)
+    if args.verbose:
+        package_logger.setLevel(logging.INFO)
+    try:
+        return _run(args)
+    except (PMBirlError, OSError) as exc:
+        print(f"pm-birl: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        package_logger.removeHandler(handler)
+        package_logger.setLevel(old_level)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

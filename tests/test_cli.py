@@ -1,0 +1,116 @@
+"""The pm-birl command line: fit a tiny card, a short demo, and one-line errors with status 2."""
+
+import json
+
+import pytest
+
+import pm_birl
+from pm_birl.cli import main
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+KEYS = ("rhat_max", "ess_bulk_min", "ess_tail_min", "divergences", "nevd", "cosine", "seconds")
+
+TINY_CARD = """
+[world]
+kind = "gridworld"
+size = 4
+n_features = 2
+seed = 1
+
+[model]
+likelihood = "boltzmann"
+
+[sampler]
+draws = 100
+tune = 100
+chains = 2
+cores = 1
+nuts_sampler = "pymc"
+
+[output]
+png = "tiny.png"
+"""
+
+
+def _check_json(path):
+    figures = json.loads(path.read_text())
+    for key in KEYS:
+        assert key in figures, key
+    for key in ("rhat_max", "ess_bulk_min", "nevd", "cosine", "seconds"):
+        assert isinstance(figures[key], float), key
+    assert isinstance(figures["divergences"], int)
+    return figures
+
+
+def test_fit_card(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # the card's png is relative to the current directory
+    card = tmp_path / "tiny.toml"
+    card.write_text(TINY_CARD)
+    out = tmp_path / "tiny.json"
+    assert main(["fit", str(card), "--json", str(out)]) == 0
+    figures = _check_json(out)
+    assert figures["experiment"]["size"] == 4
+    assert figures["experiment"]["nuts_sampler"] == "pymc"
+    assert (tmp_path / "tiny.png").read_bytes()[:8] == PNG_SIGNATURE
+    printed = capsys.readouterr().out
+    assert "w[f0]" in printed and "w[f1]" in printed  # the ArviZ summary
+    assert "Diagnosis:" in printed
+    assert "nevd" in printed and "cosine" in printed
+
+
+def test_demo(tmp_path, capsys):
+    out, png = tmp_path / "demo.json", tmp_path / "demo.png"
+    argv = ["demo", "--draws", "50", "--tune", "50", "--chains", "2", "--json", str(out)]
+    assert main([*argv, "--png", str(png)]) == 0
+    figures = _check_json(out)
+    exp = figures["experiment"]
+    assert (exp["size"], exp["n_features"], exp["coverage"], exp["chains"]) == (8, 4, 0.5, 2)
+    assert (exp["draws"], exp["tune"]) == (50, 50)
+    assert png.read_bytes()[:8] == PNG_SIGNATURE
+    printed = capsys.readouterr().out
+    assert "w[f3]" in printed and "Diagnosis:" in printed
+
+
+def _one_line_error(capsys, pattern):
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("pm-birl: error: ")
+    assert "Traceback" not in err
+    assert pattern in lines[0]
+    return lines[0]
+
+
+def test_bad_card_returns_2(tmp_path, capsys):
+    card = tmp_path / "bad.toml"
+    card.write_text(TINY_CARD.replace("size = 4", "size = 4\ncolour = 3"))
+    assert main(["fit", str(card)]) == 2
+    line = _one_line_error(capsys, "world.colour")
+    assert str(card) in line
+
+
+def test_missing_card_returns_2(tmp_path, capsys):
+    assert main(["fit", str(tmp_path / "absent.toml")]) == 2
+    _one_line_error(capsys, "no such model card file")
+
+
+def test_bad_setting_returns_2(capsys):
+    assert main(["demo", "--draws", "0"]) == 2
+    _one_line_error(capsys, "`draws`")
+
+
+def test_missing_output_directory_fails_before_the_fit(tmp_path, capsys):
+    missing = tmp_path / "missing" / "out.json"
+    assert main(["demo", "--json", str(missing)]) == 2
+    _one_line_error(capsys, "does not exist")
+
+
+def test_version(capsys):
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"pm-birl {pm_birl.__version__}"
+
+
+@pytest.mark.parametrize("argv", [[], ["frobnicate"], ["demo", "--draws", "many"], ["fit"]])
+def test_usage_errors_return_2(argv, capsys):
+    assert main(argv) == 2
+    assert "usage: pm-birl" in capsys.readouterr().err

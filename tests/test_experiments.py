@@ -1,0 +1,203 @@
+"""GridworldExperiment validation and one tiny run_experiment fit, with its figures and PNG."""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from pm_birl.diagnostics import Diagnosis
+from pm_birl.errors import ParameterError, PMBirlError
+from pm_birl.experiments import GridworldExperiment, run_experiment
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+TINY = {"size": 4, "n_features": 2, "draws": 100, "tune": 100, "chains": 2, "cores": 1}
+FIGURES = (
+    "rhat_max",
+    "ess_bulk_min",
+    "ess_tail_min",
+    "divergences",
+    "nevd",
+    "evd",
+    "policy_accuracy",
+    "cosine",
+    "seconds",
+    "sample_seconds",
+    "ok",
+    "w_true",
+    "w_mean",
+)
+
+
+@pytest.fixture(scope="module")
+def result():
+    return run_experiment(GridworldExperiment(**TINY))
+
+
+# --- the configuration ------------------------------------------------------------------
+def test_defaults_are_the_standard_experiment():
+    exp = GridworldExperiment()
+    assert (exp.size, exp.n_features, exp.slip, exp.discount) == (8, 4, 0.1, 0.95)
+    assert (exp.coverage, exp.n_trajectories, exp.horizon, exp.expert_beta) == (
+        0.5,
+        None,
+        None,
+        None,
+    )
+    assert (exp.beta, exp.prior, exp.prior_scale, exp.w_true) == (5.0, "normal", 1.0, None)
+    assert (exp.draws, exp.tune, exp.chains, exp.cores, exp.nuts_sampler, exp.seed) == (
+        1000,
+        1000,
+        4,
+        None,
+        None,
+        0,
+    )
+
+
+def test_frozen_and_normalised():
+    exp = GridworldExperiment(slip=0, beta=2, w_true=np.array([1.0, 2, 3, 4]))
+    assert exp.w_true == (1.0, 2.0, 3.0, 4.0)
+    assert isinstance(exp.slip, float) and isinstance(exp.beta, float)
+    assert hash(exp) == hash(GridworldExperiment(slip=0.0, beta=2.0, w_true=[1, 2, 3, 4]))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        exp.size = 5
+    json.dumps(exp.to_dict())
+
+
+def test_trajectory_design():
+    exp = GridworldExperiment(coverage=None, n_trajectories=3, horizon=10, expert_beta=2.0)
+    assert (exp.n_trajectories, exp.horizon, exp.expert_beta) == (3, 10, 2.0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"size": 1}, "size"),
+        ({"size": 8.0}, "size"),
+        ({"size": True}, "size"),
+        ({"n_features": 0}, "n_features"),
+        ({"slip": 1.0}, "slip"),
+        ({"slip": "0.1"}, "slip"),
+        ({"discount": -0.1}, "discount"),
+        ({"coverage": 0.0}, "coverage"),
+        ({"coverage": 1.5}, "coverage"),
+        ({"expert_beta": 0.0}, "expert_beta"),
+        ({"beta": float("nan")}, "beta"),
+        ({"beta": -1}, "beta"),
+        ({"prior": "cauchy"}, "prior"),
+        ({"prior_scale": 0}, "prior_scale"),
+        ({"w_true": [1.0, float("inf"), 0.0, 0.0]}, "w_true"),
+        ({"w_true": "1234"}, "w_true"),
+        ({"w_true": [1.0, 2.0]}, "w_true"),
+        ({"draws": 0}, "draws"),
+        ({"tune": -1}, "tune"),
+        ({"chains": 2.5}, "chains"),
+        ({"cores": 0}, "cores"),
+        ({"nuts_sampler": "stan"}, "nuts_sampler"),
+        ({"seed": -1}, "seed"),
+        ({"seed": None}, "seed"),
+        ({"n_trajectories": 3}, "horizon"),
+        ({"coverage": None, "n_trajectories": 3}, "horizon"),
+        ({"n_trajectories": 3, "horizon": 5}, "coverage"),
+        ({"horizon": 5}, "horizon"),
+        ({"coverage": None}, "coverage"),
+    ],
+)
+def test_bad_settings_raise_a_named_error(kwargs, name):
+    with pytest.raises(ParameterError, match=f"`{name}`"):
+        GridworldExperiment(**kwargs)
+
+
+def test_run_experiment_needs_an_experiment():
+    with pytest.raises(ParameterError, match="GridworldExperiment"):
+        run_experiment({"size": 4})
+    assert issubclass(ParameterError, PMBirlError)
+
+
+# --- one fit ----------------------------------------------------------------------------
+def test_datatree_groups(result):
+    idata = result.idata
+    assert isinstance(idata, xr.DataTree)
+    for group in ("posterior", "sample_stats", "log_likelihood"):
+        assert group in idata.children
+    w = idata["posterior"]["w"]
+    assert w.dims == ("chain", "draw", "feature")
+    assert w.shape == (2, 100, 2)
+    ll = idata["log_likelihood"]["actions"]
+    assert ll.dims == ("chain", "draw", "demo")
+    assert ll.sizes["demo"] == len(result.demos)
+    assert np.isfinite(ll.values).all()
+
+
+def test_world_demos_and_truth(result):
+    exp = result.experiment
+    assert (result.world.size, result.world.n_features, result.world.slip) == (4, 2, 0.1)
+    assert len(result.demos) == round(0.5 * 16)
+    assert result.w_true.shape == (2,)
+    # w_true is drawn from the first stream spawned from the seed, never the global state
+    stream = np.random.SeedSequence(exp.seed).spawn(2)[0]
+    expected = np.random.default_rng(stream).standard_normal(2)
+    np.testing.assert_array_equal(result.w_true, expected)
+
+
+def test_diagnosis_and_metrics(result):
+    assert isinstance(result.diagnosis, Diagnosis)
+    assert result.diagnosis.var_names == ("w",)
+    assert (result.diagnosis.n_chains, result.diagnosis.n_draws) == (2, 100)
+    assert set(result.metrics) == {"nevd", "evd", "policy_accuracy", "cosine"}
+    for key, value in result.metrics.items():
+        assert math.isfinite(value), key
+    assert 0.0 <= result.metrics["policy_accuracy"] <= 1.0
+    assert -1.0 <= result.metrics["cosine"] <= 1.0
+    assert result.metrics["nevd"] >= 0.0
+
+
+def test_timings(result):
+    assert result.seconds > 0
+    assert result.sample_seconds is not None
+    assert 0 < result.sample_seconds <= result.seconds
+
+
+def test_to_dict_is_json_ready(result):
+    d = result.to_dict()
+    for key in FIGURES:
+        assert key in d, key
+    back = json.loads(json.dumps(d, allow_nan=False))
+    for key in ("rhat_max", "ess_bulk_min", "ess_tail_min", "nevd", "evd", "cosine", "seconds"):
+        assert isinstance(back[key], float) and math.isfinite(back[key]), key
+    assert isinstance(back["divergences"], int)
+    assert isinstance(back["ok"], bool)
+    assert back["w_true"] == pytest.approx(result.w_true.tolist())
+    assert back["w_mean"] == pytest.approx(result.w_mean.tolist())
+    assert back["experiment"]["size"] == 4
+
+
+def test_summary(result):
+    table = result.summary()
+    assert list(table.index) == ["w[f0]", "w[f1]"]
+    for column in ("mean", "sd", "ess_bulk", "ess_tail", "r_hat"):
+        assert column in table.columns
+
+
+def test_plot_writes_a_png(result, tmp_path):
+    import matplotlib.pyplot as plt
+
+    before = plt.get_fignums()
+    path = result.plot(tmp_path / "reward.png")
+    assert path == tmp_path / "reward.png"
+    assert path.read_bytes()[:8] == PNG_SIGNATURE
+    assert plt.get_fignums() == before  # the figure is closed
+
+
+def test_plot_into_a_missing_directory(result, tmp_path):
+    with pytest.raises(ParameterError, match="does not exist"):
+        result.plot(tmp_path / "missing" / "reward.png")
+
+
+def test_repr(result):
+    text = repr(result)
+    assert text.startswith("ExperimentResult(GridworldExperiment(size=4")
+    assert "nevd=" in text and "seconds=" in text
