@@ -5,7 +5,7 @@ demonstrations (:func:`demonstrate`), build a model (:func:`boltzmann_model`) an
 it with ``pm.sample()``; check it with :func:`diagnose` and :mod:`pm_birl.metrics`.
 """
 
-from pm_birl import metrics, planning, plotting
+from pm_birl import cards, experiments, metrics, planning, plotting
 from pm_birl.demonstrations import Demonstrations, demonstrate
 from pm_birl.diagnostics import Diagnosis, diagnose
 from pm_birl.errors import DemonstrationError, ParameterError, PMBirlError, WorldError
@@ -27,8 +27,10 @@ __all__ = [
     "PMBirlError",
     "WorldError",
     "boltzmann_model",
+    "cards",
     "demonstrate",
     "diagnose",
+    "experiments",
     "metrics",
     "optimal_policy",
     "optimal_q",
