@@ -7,6 +7,7 @@ registers under the variable's name and dims.
 
 from __future__ import annotations
 
+import numpy as np
 import pymc as pm
 import pytensor.tensor as pt
 from pytensor.tensor.variable import TensorVariable
@@ -61,7 +62,10 @@ def weight_prior(
             "(pm.<Dist>.dist(...)), "
             f"got {prior!r}"
         )
-    scale = check_positive("prior_scale", scale)
+    # a NumPy float64, not a Python float: PyTensor turns a Python float that is exact in
+    # float32 (1.5, 2.0, ...) into a float32 constant, and the prior's normalising constant
+    # (log sigma, log b, log(2 scale)) would then be computed in float32 precision
+    scale = np.float64(check_positive("prior_scale", scale))
     kind = prior.lower()
     if kind == "normal":
         return pm.Normal(name, mu=0.0, sigma=scale, dims=dims)
