@@ -40,6 +40,25 @@ def world_data(mdp) -> MDPTensors:
     )
 
 
+def _boltzmann_logp(value, logits):
+    """``log P(a | s) = logits[a] - logsumexp(logits)``, by a log-softmax.
+
+    ``pm.Categorical(logit_p=...)`` takes the log of a softmax: once a demonstrated action's
+    probability underflows to 0 (``beta * (max Q - Q[a]) > ~745``: a large ``beta``, or
+    ``w`` far from the demonstrator's) its logp is ``-inf`` in Python mode and its gradient
+    NaN in every mode. The log-softmax stays finite and exact.
+    """
+    n = logits.shape[-1]
+    log_p = pt.special.log_softmax(logits, axis=-1)
+    safe = pt.clip(value, 0, n - 1)
+    logp = pt.take_along_axis(log_p, safe[..., None], axis=-1)[..., 0]
+    return pt.switch(pt.lt(value, 0) | pt.ge(value, n), -np.inf, logp)
+
+
+def _boltzmann_dist(logits, size):
+    return pm.Categorical.dist(logit_p=logits, size=size)
+
+
 def _action_coords(world, n_actions: int) -> list:
     names = getattr(world, "action_names", None) or getattr(world, "ACTIONS", None)
     if names is not None and len(names) == n_actions:
@@ -82,7 +101,9 @@ def boltzmann_model(
     -------
     pm.Model
         Free variable ``w`` (dims ``"feature"``), optionally ``beta``; observed
-        ``actions`` (dims ``"demo"``), a ``pm.Categorical`` with ``logit_p = beta * Q*[s]``.
+        ``actions`` (dims ``"demo"``), categorical with ``logit_p = beta * Q*[s]`` (a
+        ``pm.CustomDist`` that draws from ``pm.Categorical`` and whose logp is the
+        log-softmax, finite where a demonstrated action's probability underflows).
         Data: the world arrays (:func:`world_data`), ``demo_state`` and ``demo_action``.
 
     Examples
@@ -115,5 +136,13 @@ def boltzmann_model(
         b = rationality(beta)
         Q = optimal_q(w, tensors, cache=cache)
         logits = pt.where(tensors.action_mask[demo_state], b * Q[demo_state], -np.inf)
-        pm.Categorical("actions", logit_p=logits, observed=demo_action, dims="demo")
+        pm.CustomDist(
+            "actions",
+            logits,
+            dist=_boltzmann_dist,
+            logp=_boltzmann_logp,
+            signature="(a)->()",
+            observed=demo_action,
+            dims="demo",
+        )
     return model
