@@ -25,9 +25,11 @@ optional unless marked *required*; an absent key takes the
     ``draws`` (int >= 1, 1000), ``tune`` (int >= 0, 1000), ``chains`` (int >= 1, 4),
     ``cores`` (int >= 1; absent: PyMC's default), ``nuts_sampler`` (``"nutpie"``,
     ``"pymc"``, ``"numpyro"`` or ``"blackjax"``; absent: PyMC's default, nutpie),
-    ``random_seed`` (int >= 0). The experiment has one seed (see
-    :mod:`pm_birl.experiments`): ``random_seed`` and ``world.seed`` name the same seed,
-    so either one sets it and, when both are given, they must be equal.
+    ``mass_matrix`` (nutpie's adaptation, ``"diag"``, ``"low_rank"``, ``"draw_diag"`` or
+    ``"flow"``; absent: ``"low_rank"`` with nutpie), ``random_seed`` (int >= 0). The
+    experiment has one seed (see :mod:`pm_birl.experiments`): ``random_seed`` and
+    ``world.seed`` name the same seed, so either one sets it and, when both are given, they
+    must be equal.
 ``[output]``
     ``png`` (string: path of the reward heatmap, relative to the current directory;
     absent: no picture).
@@ -106,6 +108,7 @@ _TABLES: dict[str, dict[str, str | None]] = {
         "chains": "chains",
         "cores": "cores",
         "nuts_sampler": "nuts_sampler",
+        "mass_matrix": "mass_matrix",
         "random_seed": "seed",
     },
     "output": {"png": None},

@@ -49,6 +49,14 @@ logger = logging.getLogger(__name__)
 #: nutpie). ``"numpyro"`` and ``"blackjax"`` need JAX and the sampler installed.
 NUTS_SAMPLERS = ("nutpie", "pymc", "numpyro", "blackjax")
 
+#: nutpie's mass-matrix adaptations (``adaptation=``). The default of an experiment is
+#: ``"low_rank"`` with nutpie: with one-hot features that sum to 1 a constant added to every
+#: weight changes no policy, so along ``sum(w)`` the posterior is the prior while the
+#: contrasts are tight, the weights are strongly correlated, and a diagonal mass matrix
+#: mixes slowly along that ridge (R-hat up to 1.03 at 100% coverage); the low-rank
+#: adaptation learns the correlation.
+MASS_MATRICES = ("diag", "low_rank", "draw_diag", "flow")
+
 
 # --- field checks -----------------------------------------------------------------------
 def _is_int(v) -> bool:
@@ -133,6 +141,12 @@ FIELDS: dict[str, _Field] = {
         str,
         optional=True,
     ),
+    "mass_matrix": _Field(
+        f"None (low_rank with nutpie) or one of {list(MASS_MATRICES)} (nutpie only)",
+        lambda v: isinstance(v, str) and v in MASS_MATRICES,
+        str,
+        optional=True,
+    ),
     "seed": _int_field(0),
 }
 
@@ -183,6 +197,10 @@ class GridworldExperiment:
         Chains run in parallel; None for PyMC's default.
     nuts_sampler : str, optional
         One of :data:`NUTS_SAMPLERS`; None for PyMC's default (nutpie).
+    mass_matrix : str, optional
+        nutpie's mass-matrix adaptation, one of :data:`MASS_MATRICES`; None for
+        ``"low_rank"`` with nutpie (see :data:`MASS_MATRICES` for why) and the sampler's
+        own adaptation otherwise. Only nutpie takes an explicit value.
     seed : int, default 0
         The one seed of the experiment (see the module notes).
 
@@ -218,11 +236,18 @@ class GridworldExperiment:
     chains: int = 4
     cores: int | None = None
     nuts_sampler: str | None = None
+    mass_matrix: str | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
         for f in fields(self):
             object.__setattr__(self, f.name, FIELDS[f.name](f.name, getattr(self, f.name)))
+        if self.mass_matrix is not None and self.nuts_sampler not in (None, "nutpie"):
+            raise ParameterError(
+                f"`mass_matrix` = {self.mass_matrix!r} is a nutpie setting, but `nuts_sampler` "
+                f"= {self.nuts_sampler!r}; leave mass_matrix unset for that sampler"
+            )
+
         if self.n_trajectories is not None:
             if self.horizon is None:
                 raise ParameterError(
@@ -251,6 +276,13 @@ class GridworldExperiment:
                 f"`w_true` must hold one weight per feature (n_features = {self.n_features}), "
                 f"got {len(self.w_true)} weights {list(self.w_true)}"
             )
+
+    @property
+    def sample_kwargs(self) -> dict:
+        """Sampler-specific keyword arguments of :func:`pymc.sample` (nutpie's adaptation)."""
+        if self.nuts_sampler not in (None, "nutpie"):
+            return {}
+        return {"nuts": {"adaptation": self.mass_matrix or "low_rank"}}
 
     def to_dict(self) -> dict[str, Any]:
         """The settings as a JSON-ready dict (``w_true`` as a list or None)."""
@@ -466,6 +498,7 @@ def run_experiment(exp: GridworldExperiment, *, progressbar: bool = False) -> Ex
             random_seed=exp.seed,
             progressbar=progressbar,
             compute_convergence_checks=False,
+            **exp.sample_kwargs,
         )
     idata = pm.compute_log_likelihood(idata, model=model, progressbar=False)
     seconds = time.perf_counter() - start

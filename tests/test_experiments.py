@@ -201,3 +201,15 @@ def test_repr(result):
     text = repr(result)
     assert text.startswith("ExperimentResult(GridworldExperiment(size=4")
     assert "nevd=" in text and "seconds=" in text
+
+
+def test_mass_matrix_defaults_to_low_rank_with_nutpie_and_is_refused_elsewhere():
+    assert GridworldExperiment().sample_kwargs == {"nuts": {"adaptation": "low_rank"}}
+    assert GridworldExperiment(mass_matrix="diag").sample_kwargs == {
+        "nuts": {"adaptation": "diag"}
+    }
+    assert GridworldExperiment(nuts_sampler="pymc").sample_kwargs == {}
+    with pytest.raises(ParameterError, match="mass_matrix"):
+        GridworldExperiment(nuts_sampler="pymc", mass_matrix="low_rank")
+    with pytest.raises(ParameterError, match="mass_matrix"):
+        GridworldExperiment(mass_matrix="dense")

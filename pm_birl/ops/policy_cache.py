@@ -217,6 +217,17 @@ def _myopic_policy(w, features, action_mask, terminal):
 
 
 @_jit
+def _solve_uncached(
+    w, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol
+):
+    pi0 = _myopic_policy(w, features, action_mask, terminal)
+    _, psi, Q, _ = _solve_from(
+        w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol
+    )
+    return _zero_unavailable(Q, action_mask, terminal), psi
+
+
+@_jit
 def solve(
     key,
     use_cache,
@@ -239,38 +250,14 @@ def solve(
     """
     S, A, K = features.shape
     if not use_cache or key < 0:
-        pi0 = _myopic_policy(w, features, action_mask, terminal)
-        pi, psi, Q, _ = _solve_from(
-            w,
-            pi0,
-            features,
-            indptr,
-            indices,
-            probs,
-            action_mask,
-            terminal,
-            discount,
-            dense_max,
-            tol,
+        return _solve_uncached(
+            w, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol
         )
-        return _zero_unavailable(Q, action_mask, terminal), psi
     d, ok = _directory(key)
     if not ok:  # out of memory for the directory: solve without the cache
-        pi0 = _myopic_policy(w, features, action_mask, terminal)
-        pi, psi, Q, _ = _solve_from(
-            w,
-            pi0,
-            features,
-            indptr,
-            indices,
-            probs,
-            action_mask,
-            terminal,
-            discount,
-            dense_max,
-            tol,
+        return _solve_uncached(
+            w, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol
         )
-        return _zero_unavailable(Q, action_mask, terminal), psi
     d[1] += 1
     clock = d[1]
     slot = _find(d, features, indptr, indices, probs, action_mask, terminal, discount)
