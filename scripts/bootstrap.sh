@@ -1,19 +1,19 @@
 #!/usr/bin/env bash
 # Make (or reuse) the project's virtual environment .venv with Python >= 3.12 and install
 # pm_birl with its dev extra. Finds Python on PATH first, then through pyenv (these machines
-# have python3 = 3.11 and Python 3.12 under pyenv). Idempotent: a second run only checks.
+# have python3 = 3.11 and Python 3.12 under pyenv); prefers 3.12, the version developed on. Idempotent: a second run only checks.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 find_python() {
-  for cand in python3.13 python3.12 python3; do
+  for cand in python3.12 python3.13 python3; do
     if command -v "$cand" >/dev/null 2>&1 &&
        "$cand" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 12) else 1)' 2>/dev/null; then
       command -v "$cand"; return 0
     fi
   done
   if command -v pyenv >/dev/null 2>&1; then
-    for v in $(pyenv versions --bare 2>/dev/null | grep -E '^3\.(1[2-9])(\.|$)' | sort -V -r); do
+    for v in $(pyenv versions --bare 2>/dev/null | grep -E '^3\.(1[2-9])(\.|$)' | sort -V); do
       p="$(PYENV_VERSION=$v pyenv which python3 2>/dev/null)" && { echo "$p"; return 0; }
     done
   fi
