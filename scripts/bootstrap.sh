@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Make (or reuse) the project's virtual environment .venv with Python >= 3.12 and install
 # pm_birl with its dev extra. Finds Python on PATH first, then through pyenv (these machines
-# have python3 = 3.11 and Python 3.12 under pyenv); prefers 3.12, the version developed on. Idempotent: a second run only checks.
+# have python3 = 3.11 and Python 3.12 under pyenv); prefers 3.12, the version
+# developed on. Idempotent: a second run only checks.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
