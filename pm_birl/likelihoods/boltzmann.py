@@ -14,9 +14,10 @@ import pytensor.tensor as pt
 
 from pm_birl.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError
+from pm_birl.likelihoods.spec import ModelSpec, attach_spec
 from pm_birl.ops.optimal_q import MDPTensors, optimal_q
 from pm_birl.planning import as_mdp
-from pm_birl.priors import rationality, weight_prior
+from pm_birl.priors import _is_dist, rationality, weight_prior
 
 __all__ = ["boltzmann_model", "world_data"]
 
@@ -104,7 +105,9 @@ def boltzmann_model(
         ``actions`` (dims ``"demo"``), categorical with ``logit_p = beta * Q*[s]`` (a
         ``pm.CustomDist`` that draws from ``pm.Categorical`` and whose logp is the
         log-softmax, finite where a demonstrated action's probability underflows).
-        Data: the world arrays (:func:`world_data`), ``demo_state`` and ``demo_action``.
+        Data: the world arrays (:func:`world_data`), ``demo_state``, ``demo_action`` and
+        ``demo_trajectory``. The model carries a :class:`~pm_birl.likelihoods.spec.ModelSpec`
+        (:func:`~pm_birl.likelihoods.spec.model_spec`) for PolicyWalk and AVRIL.
 
     Examples
     --------
@@ -132,6 +135,7 @@ def boltzmann_model(
         tensors = world_data(mdp)
         demo_state = pm.Data("demo_state", demos.states, dims="demo")
         demo_action = pm.Data("demo_action", demos.actions, dims="demo")
+        pm.Data("demo_trajectory", demos.trajectory, dims="demo")
         w = weight_prior("w", prior, scale=prior_scale, n_features=mdp.n_features)
         b = rationality(beta)
         Q = optimal_q(w, tensors, cache=cache)
@@ -145,4 +149,16 @@ def boltzmann_model(
             observed=demo_action,
             dims="demo",
         )
-    return model
+    spec = ModelSpec(
+        likelihood="boltzmann",
+        world=mdp,
+        prior=None if _is_dist(prior) else prior.lower(),
+        prior_scale=float(prior_scale),
+        beta=None if _is_dist(beta) else float(beta),
+        data={
+            "demo_state": demos.states,
+            "demo_action": demos.actions,
+            "demo_trajectory": demos.trajectory,
+        },
+    )
+    return attach_spec(model, spec)
