@@ -1,0 +1,220 @@
+"""numba kernels of PolicyWalk's inner loop (Ramachandran & Amir, 2007).
+
+All kernels are ``nopython``, ``nogil`` and disk-cached, allocate only local arrays and
+keep no global state, so several chains (threads or processes) can run them at once.
+They reuse the planner kernels of :mod:`pm_birl.planning.kernels`.
+
+Index conventions follow :mod:`pm_birl.planning.kernels`: ``Q[s, a]`` is ``-inf`` for
+unavailable pairs and 0 in terminal states, ``pi[s]`` is an action slot,
+``psi[s, a, k]`` are the successor features of ``pi`` (``Q^pi = psi @ w``). A lattice point
+is an integer vector ``idx[k]`` with ``w = idx * delta`` and ``|idx[k]| <= nmax``.
+
+The log posterior is split into :func:`log_prior` (closed-form named priors, selected by
+``PRIOR_CODES``) and :func:`log_likelihood`, a dispatch on ``LIKELIHOOD_CODES`` over
+likelihoods that are functions of ``Q*`` only. A new likelihood of ``Q*`` (for example the
+trajectory-sample likelihood ``logits = beta * (counts @ Q*.ravel())``) is one more kernel
+and one more branch there; its data go in ``lik_index`` (int64, 2-d) and ``lik_value``
+(float64, 2-d), which the walk passes through untouched.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from pm_birl.planning.kernels import improve, is_greedy, policy_iteration, q_from_psi
+
+__all__ = [
+    "PRIOR_CODES",
+    "LIKELIHOOD_CODES",
+    "log_prior",
+    "boltzmann_loglik",
+    "log_likelihood",
+    "tie_tolerance",
+    "optimal_at",
+    "walk",
+]
+
+_jit = numba.njit(cache=True, nogil=True)
+
+#: Closed-form priors of ``w``: ``N(0, scale)``, ``Laplace(0, scale)`` and the open box
+#: ``(-scale, scale)^K`` (the boundary has log density ``-inf``, as it maps to ``+-inf``
+#: under PyMC's interval transform).
+PRIOR_CODES = {"normal": 0, "laplace": 1, "uniform": 2}
+#: Likelihoods of ``Q*`` the walk can evaluate.
+LIKELIHOOD_CODES = {"boltzmann": 0}
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+@_jit
+def log_prior(w, prior_kind, scale):
+    """Log density of the named prior at ``w`` (shape ``(K,)``), normalised as PyMC's."""
+    K = w.shape[0]
+    lp = 0.0
+    if prior_kind == 0:
+        for k in range(K):
+            z = w[k] / scale
+            lp += -0.5 * z * z
+        return lp - K * (np.log(scale) + 0.5 * _LOG_2PI)
+    if prior_kind == 1:
+        for k in range(K):
+            lp -= abs(w[k]) / scale
+        return lp - K * np.log(2.0 * scale)
+    if prior_kind == 2:
+        for k in range(K):
+            if not abs(w[k]) < scale:
+                return -np.inf
+        return -K * np.log(2.0 * scale)
+    raise ValueError("unknown prior code")
+
+
+@_jit
+def boltzmann_loglik(Q, beta, demo_state, demo_action, action_mask):
+    """``sum_n beta Q[s_n, a_n] - logsumexp_{b available in s_n} beta Q[s_n, b]``.
+
+    ``demo_state``, ``demo_action``: shape ``(N,)``; demonstrated pairs are available and
+    never in terminal states (checked when the demonstrations were built).
+    """
+    A = Q.shape[1]
+    total = 0.0
+    for n in range(demo_state.shape[0]):
+        s = demo_state[n]
+        m = -np.inf
+        for b in range(A):
+            if action_mask[s, b] and Q[s, b] > m:
+                m = Q[s, b]
+        acc = 0.0
+        for b in range(A):
+            if action_mask[s, b]:
+                acc += np.exp(beta * (Q[s, b] - m))
+        total += beta * (Q[s, demo_action[n]] - m) - np.log(acc)
+    return total
+
+
+@_jit
+def log_likelihood(lik_kind, Q, beta, lik_index, lik_value, action_mask):
+    """Log-likelihood of the data given ``Q*`` (shape ``(S, A)``) and ``beta``.
+
+    ``lik_kind`` is a value of :data:`LIKELIHOOD_CODES`. Boltzmann: ``lik_index`` is
+    ``[demo_state, demo_action]`` (shape ``(2, N)``), ``lik_value`` is unused.
+    """
+    if lik_kind == 0:
+        return boltzmann_loglik(Q, beta, lik_index[0], lik_index[1], action_mask)
+    raise ValueError("unknown likelihood code")
+
+
+@_jit
+def tie_tolerance(Q, tol, iterative):
+    """The tie tolerance of :func:`~pm_birl.planning.kernels.policy_iteration` for ``Q``."""
+    S, A = Q.shape
+    scale = 0.0
+    for s in range(S):
+        for a in range(A):
+            if np.isfinite(Q[s, a]) and abs(Q[s, a]) > scale:
+                scale = abs(Q[s, a])
+    atol = 1e-12 * (1.0 + scale)
+    if iterative:
+        atol += tol
+    return atol
+
+
+@_jit
+def optimal_at(
+    w, pi, psi, indptr, indices, probs, features, action_mask, terminal, discount,
+    dense_max_states, tol, max_iter, max_policy_iter,
+):  # fmt: skip
+    """``(pi*, psi*, Q*, resolved)`` at the reward ``w``, given the current policy ``pi``.
+
+    ``Q^pi = psi @ w`` is evaluated at the *new* ``w``. If ``pi`` is greedy for it, ``pi``
+    is optimal at ``w`` (policy improvement theorem) and is returned with the same
+    ``psi`` and ``Q* = Q^pi``, with no solve. Otherwise ``pi`` is improved on that ``Q^pi``
+    and policy iteration continues from there (``resolved`` is True). The returned
+    ``pi``/``psi`` may be the input arrays themselves: callers must not write to them.
+    """
+    Q = q_from_psi(psi, w, action_mask, terminal)
+    atol = tie_tolerance(Q, tol, features.shape[0] > dense_max_states)
+    if is_greedy(Q, pi, action_mask, terminal, atol):
+        return pi, psi, Q, False
+    pi1 = pi.copy()
+    improve(Q, pi1, action_mask, terminal, atol)
+    pi2, psi2, Q2, _ = policy_iteration(
+        w, pi1, indptr, indices, probs, features, action_mask, terminal, discount,
+        dense_max_states, tol, max_iter, max_policy_iter,
+    )  # fmt: skip
+    return pi2, psi2, Q2, True
+
+
+@_jit
+def walk(
+    idx, pi, psi, Q, logpost, delta, nmax, moves, log_u, beta, prior_kind, prior_scale,
+    lik_kind, lik_index, lik_value, indptr, indices, probs, features, action_mask, terminal,
+    discount, dense_max_states, tol, max_iter, max_policy_iter,
+):  # fmt: skip
+    """``len(moves)`` PolicyWalk iterations from the lattice point ``idx``.
+
+    Iteration ``t`` proposes the neighbour ``idx + sign * e_k`` with ``k = moves[t] // 2``
+    and ``sign = +1`` if ``moves[t]`` is odd, else ``-1`` (``moves[t]`` uniform on
+    ``[0, 2K)`` gives a uniform, symmetric choice among the ``2K`` neighbours). A
+    proposal off the lattice (``|idx[k]| > nmax``) or outside the prior's support is
+    rejected. Otherwise ``Q*`` is found by :func:`optimal_at` and the proposal is accepted
+    when ``log_u[t] < logpost' - logpost``, i.e. with probability
+    ``min(1, exp(logpost' - logpost))``. A rejected proposal leaves the state as it was.
+
+    Parameters
+    ----------
+    idx : int64 array, shape (K,)
+        Current lattice point; updated in place.
+    pi, psi, Q : arrays, shapes (S,), (S, A, K), (S, A)
+        Optimal policy, its successor features and ``Q*`` at ``idx * delta``.
+    logpost : float
+        Log posterior (up to a constant) at ``idx * delta``.
+    moves : int64 array, shape (n,)
+    log_u : float64 array, shape (n,)
+        Logs of uniform draws on ``(0, 1)``.
+
+    Returns
+    -------
+    tuple
+        ``(pi, psi, Q, logpost, n_accepted, n_resolves, accept_prob_sum)``: the final
+        state (``idx`` is updated in place), the numbers of accepted proposals and of
+        planner re-solves, and the sum over iterations of ``min(1, exp(log ratio))``
+        (0 for a proposal off the lattice or the prior's support).
+    """
+    K = idx.shape[0]
+    w = np.empty(K)
+    for k in range(K):
+        w[k] = idx[k] * delta
+    w_prop = w.copy()
+    n_acc = 0
+    n_res = 0
+    acc_sum = 0.0
+    for t in range(moves.shape[0]):
+        k = moves[t] >> 1
+        j = idx[k] + 1 if moves[t] & 1 else idx[k] - 1
+        if j < -nmax or j > nmax:
+            continue
+        for c in range(K):
+            w_prop[c] = w[c]
+        w_prop[k] = j * delta
+        lp = log_prior(w_prop, prior_kind, prior_scale)
+        if lp == -np.inf:
+            continue
+        pi1, psi1, Q1, resolved = optimal_at(
+            w_prop, pi, psi, indptr, indices, probs, features, action_mask, terminal,
+            discount, dense_max_states, tol, max_iter, max_policy_iter,
+        )  # fmt: skip
+        if resolved:
+            n_res += 1
+        lp += log_likelihood(lik_kind, Q1, beta, lik_index, lik_value, action_mask)
+        log_ratio = lp - logpost
+        acc_sum += 1.0 if log_ratio >= 0.0 else np.exp(log_ratio)
+        if log_u[t] < log_ratio:
+            idx[k] = j
+            w[k] = w_prop[k]
+            pi = pi1
+            psi = psi1
+            Q = Q1
+            logpost = lp
+            n_acc += 1
+    return pi, psi, Q, logpost, n_acc, n_res, acc_sum

@@ -1,0 +1,388 @@
+"""PolicyWalk (Ramachandran & Amir, 2007) as a PyMC step method.
+
+A Metropolis walk over the reward weights ``w`` on the lattice
+``{idx * delta : idx integer, |idx[k] * delta| <= rmax}``. Each iteration proposes one of
+the ``2K`` lattice neighbours uniformly (one coordinate ``+-delta``), finds ``Q*`` at the
+proposal cheaply when the current optimal policy stays optimal there (with linear rewards
+``Q^pi(w') = psi^pi @ w'``, so greediness is checked with the successor features and no
+solve), re-solves by policy iteration warm-started from the current policy only when some
+action beats ``pi(s)``, and accepts with probability ``min(1, exp(logpost' - logpost))``.
+
+The whole inner loop runs in compiled, ``nogil`` numba code
+(:mod:`pm_birl.fitting._policy_walk_kernels`); each recorded draw is the state after
+``n_steps`` iterations, so PyMC's per-draw overhead is paid once per ``n_steps``.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pymc as pm
+from pymc.pytensorf import compile as pm_compile
+from pymc.step_methods.compound import BlockedStep, Competence, StepMethodState
+from pymc.util import get_random_generator, get_value_vars_from_user_vars
+from pymc.vartypes import continuous_types
+from scipy.special import expit
+
+from pm_birl._validation import check_positive
+from pm_birl.errors import ParameterError
+from pm_birl.fitting import _policy_walk_kernels as pwk
+from pm_birl.likelihoods.spec import model_spec
+from pm_birl.planning import DENSE_MAX_STATES
+from pm_birl.planning import kernels as planner
+
+__all__ = ["PolicyWalk"]
+
+logger = logging.getLogger(__name__)
+
+#: Largest allowed distance of a point's ``w / delta`` from an integer for it to count as
+#: on the lattice (round-off of the interval transform); farther points are snapped.
+_SNAP_ATOL = 1e-6
+
+
+class PolicyWalk(BlockedStep):
+    """PolicyWalk: a Metropolis grid walk over ``w`` for ``pm_birl.boltzmann_model``.
+
+    Parameters
+    ----------
+    vars : list of one variable, optional
+        The model's weight variable ``w`` (its random or value variable); by default ``w``.
+        Anything else raises :class:`~pm_birl.errors.ParameterError`.
+    delta : float
+        Lattice step, ``0 < delta <= rmax``. Lattice quantisation biases quantiles by up
+        to ``delta / 2``: choose ``delta`` small against the posterior's width.
+    rmax : float, optional
+        Half-width of the box ``[-rmax, rmax]^K`` the lattice fills; the lattice is
+        ``idx * delta`` with integer ``|idx[k]| <= floor(rmax / delta)``. By default the
+        scale of a ``"uniform"`` prior (the paper's setting); required for the other priors.
+    n_steps : int
+        Walk iterations per recorded draw (thinning inside the compiled loop); each
+        recorded draw is the state after ``n_steps`` iterations. ``pm.sample(draws=D)``
+        thus runs ``D * n_steps`` iterations per chain and returns every one of the ``D``
+        states, repeated draws included.
+    rng : RandomGenerator, optional
+        Seed or ``numpy.random.Generator`` of the proposals and acceptances. ``pm.sample``
+        replaces it per chain from its ``random_seed`` (as for every PyMC step), so seed
+        ``pm.sample`` for reproducible chains.
+    model : pm.Model, optional
+        A model from :func:`pm_birl.boltzmann_model` with a named prior (``"normal"``,
+        ``"laplace"`` or ``"uniform"``); taken from the context by default.
+    initial_point : dict, optional
+        Point (of value variables) at which the log posterior is verified; the model's
+        initial point by default.
+    check_logp : bool
+        Verify the compiled log posterior against ``model.compile_logp(jacobian=False)``
+        at the initial point and a few lattice points before sampling (differences of log
+        densities within ``1e-8 (1 + |difference|)``).
+    tol, max_iter, max_policy_iter, dense_max_states
+        Planner settings, as in :func:`pm_birl.planning.policy_iteration`.
+    blocked : bool
+        Ignored (``w`` is always moved as one block); accepted for PyMC's step protocol.
+
+    Notes
+    -----
+    * **Target.** The lattice restriction of the posterior density of ``w`` (no Jacobian:
+      the walk moves ``w`` itself, not its transformed value), conditional on ``beta``:
+      the closed-form named prior plus the Boltzmann log-likelihood
+      ``sum_n beta Q*(s_n, a_n) - logsumexp_b beta Q*(s_n, b)``.
+    * **Uniform prior.** Its support is taken as the *open* box ``(-scale, scale)^K``:
+      lattice points on its boundary map to ``+-inf`` under PyMC's interval transform and
+      are never proposed successfully (their log density is ``-inf``).
+    * **Boundary.** A proposal off the lattice is rejected (the draw repeats), which
+      keeps the proposal symmetric, so no Hastings correction is needed.
+    * **Free beta.** With ``beta`` a free variable, PolicyWalk reads ``beta`` from the
+      point at every draw and moves ``w`` only; ``pm.sample`` assigns another step
+      (NUTS) to ``beta``.
+    * **Initial point.** A ``w`` off the lattice (the model's initial point, an initval,
+      a jittered start) is snapped to the nearest lattice point at the first draw;
+      ``w`` outside ``[-rmax, rmax]^K`` raises a ``ParameterError``.
+    * **Stats** (``idata.sample_stats``): ``accept`` (mean of ``min(1, exp(log ratio))``
+      over the ``n_steps`` proposals), ``accept_rate`` (fraction accepted), ``accepted``
+      (the draw differs from the previous one), ``policy_changed`` (its optimal policy
+      differs from the previous draw's), ``n_resolves`` (planner re-solves) and ``logp``
+      (log posterior of the draw, up to a constant).
+
+    Examples
+    --------
+    >>> import pymc as pm, pm_birl
+    >>> from pm_birl.fitting.policy_walk import PolicyWalk
+    >>> world = pm_birl.GridWorld(size=4, n_features=2, seed=0)
+    >>> demos = pm_birl.demonstrate(world, [1.0, -1.0], rng=0)
+    >>> model = pm_birl.boltzmann_model(world, demos, beta=1.0, prior="uniform")
+    >>> with model:  # doctest: +SKIP
+    ...     idata = pm.sample(500, tune=100, step=PolicyWalk(delta=0.05), random_seed=1)
+    """
+
+    name = "policy_walk"
+    default_blocked = True
+    stats_dtypes_shapes = {
+        "accept": (np.float64, []),
+        "accept_rate": (np.float64, []),
+        "accepted": (bool, []),
+        "policy_changed": (bool, []),
+        "n_resolves": (np.int64, []),
+        "logp": (np.float64, []),
+    }
+    _state_class = StepMethodState
+
+    def __init__(
+        self,
+        vars=None,
+        *,
+        delta: float = 0.05,
+        rmax: float | None = None,
+        n_steps: int = 10,
+        rng=None,
+        model: pm.Model | None = None,
+        initial_point: dict | None = None,
+        check_logp: bool = True,
+        tol: float = 1e-10,
+        max_iter: int = 1_000_000,
+        max_policy_iter: int = 10_000,
+        dense_max_states: int = DENSE_MAX_STATES,
+        blocked: bool = True,
+    ) -> None:
+        model = pm.modelcontext(model)
+        spec = model_spec(model, likelihood="boltzmann")
+        if spec.prior is None:
+            raise ParameterError(
+                "`model` has a custom prior on w; PolicyWalk supports the named priors "
+                f"{tuple(pwk.PRIOR_CODES)} only (build the model with prior='uniform', ...)"
+            )
+        w_rv = model[spec.weights]
+        w_value = model.rvs_to_values[w_rv]
+        self.vars = [w_value] if vars is None else self._check_vars(vars, model, w_rv, w_value)
+        self.blocked = True
+
+        self.delta = check_positive("delta", delta)
+        if rmax is None:
+            if spec.prior != "uniform":
+                raise ParameterError(
+                    f"`rmax` is required with the {spec.prior!r} prior (the lattice fills "
+                    "[-rmax, rmax]^K); got None"
+                )
+            rmax = spec.prior_scale
+        self.rmax = check_positive("rmax", rmax)
+        if self.delta > self.rmax:
+            raise ParameterError(
+                f"`delta` must be <= `rmax` (= {self.rmax!r}) so the lattice has a "
+                f"neighbour of 0, got delta={delta!r}"
+            )
+        if isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 1:
+            raise ParameterError(f"`n_steps` must be an integer >= 1, got {n_steps!r}")
+        self.n_steps = int(n_steps)
+        tol = check_positive("tol", tol)
+        self.nmax = int(np.floor(self.rmax / self.delta * (1.0 + 1e-12)))
+
+        mdp = spec.world
+        self._world = (
+            np.ascontiguousarray(mdp.indptr, dtype=np.int64),
+            np.ascontiguousarray(mdp.indices, dtype=np.int64),
+            np.ascontiguousarray(mdp.probs, dtype=np.float64),
+            np.ascontiguousarray(mdp.features, dtype=np.float64),
+            np.ascontiguousarray(mdp.action_mask, dtype=np.bool_),
+            np.ascontiguousarray(mdp.terminal, dtype=np.bool_),
+            float(mdp.discount),
+        )
+        self._planner = (int(dense_max_states), float(tol), int(max_iter), int(max_policy_iter))
+        self.n_states, self.n_features = mdp.n_states, mdp.n_features
+        self._prior = (pwk.PRIOR_CODES[spec.prior], float(spec.prior_scale))
+        self._likelihood = self._likelihood_data(spec)
+
+        self._value_name = w_value.name
+        self._interval = spec.prior == "uniform"
+        self._scale = float(spec.prior_scale)
+        if spec.beta is None:
+            beta_rv = model["beta"]
+            [beta_expr] = model.replace_rvs_by_values([beta_rv])
+            beta_value = model.rvs_to_values[beta_rv]
+            self._beta_name = beta_value.name
+            self._beta_fn = pm_compile([beta_value], beta_expr)
+            self._beta_fixed = None
+        else:
+            self._beta_name = None
+            self._beta_fn = None
+            self._beta_fixed = float(spec.beta)
+
+        self.rng = get_random_generator(rng)
+        self._chain = None
+        if initial_point is None:
+            initial_point = model.initial_point()
+        if check_logp:
+            self._check_logp(model, initial_point)
+        logger.debug(
+            "PolicyWalk: %d features, lattice step %g, %d points per axis",
+            self.n_features,
+            self.delta,
+            2 * self.nmax + 1,
+        )
+
+    # ------------------------------------------------------------------ set-up helpers
+    @staticmethod
+    def _check_vars(vars, model, w_rv, w_value):
+        try:
+            values = get_value_vars_from_user_vars(vars, model)
+        except ValueError as exc:
+            raise ParameterError(
+                f"`vars` must be the model's weight variable [{w_rv.name}], got {vars!r}"
+            ) from exc
+        if len(values) != 1 or values[0] is not w_value:
+            names = [v.name for v in values]
+            raise ParameterError(
+                f"`vars` must be the model's weight variable [{w_rv.name}] only "
+                f"(PolicyWalk moves w; leave other variables to other steps), got {names}"
+            )
+        return [w_value]
+
+    @staticmethod
+    def _likelihood_data(spec):
+        """``(code, lik_index, lik_value)`` of the model's likelihood of ``Q*``."""
+        if spec.likelihood == "boltzmann":
+            index = np.ascontiguousarray(
+                np.stack([spec.data["demo_state"], spec.data["demo_action"]]), dtype=np.int64
+            )
+            return pwk.LIKELIHOOD_CODES["boltzmann"], index, np.zeros((0, 0))
+        raise ParameterError(  # pragma: no cover - model_spec already restricts the kind
+            f"PolicyWalk has no likelihood kernel for {spec.likelihood!r}"
+        )
+
+    def _w_of_value(self, y: np.ndarray) -> np.ndarray:
+        if self._interval:
+            return expit(y) * (2.0 * self._scale) - self._scale
+        return np.asarray(y, dtype=np.float64)
+
+    def _value_of_w(self, w: np.ndarray) -> np.ndarray:
+        if self._interval:
+            return np.log(w + self._scale) - np.log(self._scale - w)
+        return w.copy()
+
+    def _beta(self, point) -> float:
+        if self._beta_fn is None:
+            return self._beta_fixed
+        return float(self._beta_fn(point[self._beta_name]))
+
+    def _snap(self, w: np.ndarray) -> np.ndarray:
+        """Lattice index of ``w`` (shape ``(K,)``), snapping an off-lattice ``w``."""
+        if w.shape != (self.n_features,) or not np.all(np.isfinite(w)):
+            raise ParameterError(
+                f"the point's `{self._value_name}` must be {self.n_features} finite "
+                f"weights, got {w!r}"
+            )
+        x = w / self.delta
+        idx = np.rint(x).astype(np.int64)
+        if np.any(np.abs(idx) > self.nmax):
+            raise ParameterError(
+                f"the point's w = {w.tolist()} lies outside the lattice box "
+                f"[-{self.rmax}, {self.rmax}]^{self.n_features}; raise `rmax` or start inside"
+            )
+        if np.max(np.abs(x - idx)) > _SNAP_ATOL:
+            logger.debug("PolicyWalk: snapped w = %s to the lattice point %s", w, idx * self.delta)
+        return idx
+
+    def _logpost(self, w, Q, beta) -> float:
+        code, index, value = self._likelihood
+        lp = pwk.log_prior(w, *self._prior)
+        if lp == -np.inf:
+            return lp
+        return lp + pwk.log_likelihood(code, Q, beta, index, value, self._world[4])
+
+    def _solve(self, idx, pi0, beta):
+        w = idx * self.delta
+        pi, psi, Q, _ = planner.policy_iteration(w, pi0, *self._world, *self._planner)
+        return pi, psi, Q, self._logpost(w, Q, beta)
+
+    def _check_logp(self, model, point) -> None:
+        point = {k: np.asarray(v) for k, v in point.items()}
+        idx0 = self._snap(self._w_of_value(point[self._value_name]))
+        K, n = self.n_features, self.nmax
+        candidates = [idx0]
+        for k in range(min(K, 3)):
+            e = np.zeros(K, dtype=np.int64)
+            e[k] = 1
+            candidates.append(idx0 + e)
+        for j in range(3):
+            sign = np.where((np.arange(K) + j) % 2 == 0, 1, -1)
+            candidates.append(sign * ((j + 1) * n // 4))
+        beta = self._beta(point)
+        pi = np.zeros(self.n_states, dtype=np.int64)
+        ours, theirs, used = [], [], []
+        logp_fn = model.compile_logp(jacobian=False)
+        for idx in candidates:
+            w = idx * self.delta
+            if np.any(np.abs(idx) > n) or (self._interval and np.any(np.abs(w) >= self._scale)):
+                continue
+            pi, _, _, lp = self._solve(idx, pi, beta)
+            pt_ = dict(point)
+            pt_[self._value_name] = self._value_of_w(w)
+            ours.append(lp)
+            theirs.append(float(logp_fn(pt_)))
+            used.append(w)
+        if not np.isfinite(ours[0]) or not np.isfinite(theirs[0]):
+            raise ParameterError(
+                f"the initial point w = {used[0].tolist()} has log posterior {ours[0]} "
+                f"(model: {theirs[0]}); start inside the prior's support"
+            )
+        d_ours = np.asarray(ours) - ours[0]
+        d_theirs = np.asarray(theirs) - theirs[0]
+        bad = np.abs(d_ours - d_theirs) > 1e-8 * (1.0 + np.abs(d_theirs))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ParameterError(
+                "PolicyWalk's compiled log posterior does not match model.compile_logp() at "
+                f"w = {used[i].tolist()}: difference from the initial point {d_ours[i]!r} vs "
+                f"{d_theirs[i]!r}. The model must be pm_birl.boltzmann_model with a named "
+                "prior and no extra terms (potentials, other observed variables)"
+            )
+
+    # ------------------------------------------------------------------ PyMC protocol
+    def setup_chain(self, rng, tune: int, draws: int) -> None:
+        """Take this chain's ``rng`` and forget the previous chain's cached state."""
+        super().setup_chain(rng, tune, draws)
+        self._chain = None
+
+    def step(self, point):
+        """``n_steps`` walk iterations from ``point``; returns the new point and stats."""
+        idx = self._snap(self._w_of_value(np.asarray(point[self._value_name])))
+        beta = self._beta(point)
+        chain = self._chain
+        if chain is None or chain[4] != beta or not np.array_equal(chain[0], idx):
+            pi0 = np.zeros(self.n_states, dtype=np.int64) if chain is None else chain[1]
+            pi, psi, Q, lp = self._solve(idx, pi0, beta)
+            if not np.isfinite(lp):
+                raise ParameterError(
+                    f"w = {(idx * self.delta).tolist()} has log posterior {lp}; start the "
+                    "chain inside the prior's support"
+                )
+        else:
+            _, pi, psi, Q, _, lp = chain
+        idx_start = idx
+        idx = idx.copy()
+        pi_start = pi
+        n = self.n_steps
+        moves = self.rng.integers(0, 2 * self.n_features, size=n, dtype=np.int64)
+        log_u = np.log1p(-self.rng.random(n))
+        code, index, value = self._likelihood
+        pi, psi, Q, lp, n_acc, n_res, acc_sum = pwk.walk(
+            idx, pi, psi, Q, lp, self.delta, self.nmax, moves, log_u, beta, *self._prior,
+            code, index, value, *self._world, *self._planner,
+        )  # fmt: skip
+        self._chain = (idx, pi, psi, Q, beta, lp)
+        new = dict(point)
+        new[self._value_name] = self._value_of_w(idx * self.delta)
+        stats = {
+            "accept": acc_sum / n,
+            "accept_rate": n_acc / n,
+            "accepted": bool(not np.array_equal(idx, idx_start)),
+            "policy_changed": bool(pi is not pi_start and not np.array_equal(pi, pi_start)),
+            "n_resolves": int(n_res),
+            "logp": float(lp),
+        }
+        return new, [stats]
+
+    @staticmethod
+    def competence(var, has_grad):
+        """Compatible with continuous vectors; never chosen automatically over NUTS."""
+        if var.dtype in continuous_types and var.ndim == 1:
+            return Competence.COMPATIBLE
+        return Competence.INCOMPATIBLE
