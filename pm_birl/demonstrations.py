@@ -6,6 +6,7 @@ Pairs carry a trajectory id; pairs drawn by state coverage are each their own tr
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -146,6 +147,64 @@ class Demonstrations:
             )
         return self
 
+    @property
+    def trajectory_ids(self) -> np.ndarray:
+        """The distinct trajectory ids, increasing, int64 of shape ``(n_trajectories,)``."""
+        return np.unique(self.trajectory)
+
+    def split(self) -> list[np.ndarray]:
+        """The trajectories, one array per id, in increasing id order.
+
+        Returns
+        -------
+        list of ndarray of int64, each of shape (T_i, 2)
+            Element ``i`` belongs to trajectory id ``trajectory_ids[i]``; its row ``t`` is
+            the ``(state, action)`` of step ``t``, steps in the order the pairs are stored.
+        """
+        pairs = np.stack([self.states, self.actions], axis=1)
+        order = np.argsort(self.trajectory, kind="stable")
+        ids, starts = np.unique(self.trajectory[order], return_index=True)
+        return [np.ascontiguousarray(chunk) for chunk in np.split(pairs[order], starts[1:])]
+
+    def feature_counts(self, world, *, discount: float | None = None) -> np.ndarray:
+        """Feature counts of each trajectory, ``Phi[i, k] = sum_t discount**t phi_k(s_t, a_t)``.
+
+        Parameters
+        ----------
+        world : world or CompiledMDP
+            The pairs are validated against it first (:meth:`check`).
+        discount : float, optional
+            Weight ``discount**t`` of step ``t`` (``t = 0`` the first step of its
+            trajectory), in ``(0, 1]``; ``None`` (the default) sums the features
+            undiscounted, as B-REX does.
+
+        Returns
+        -------
+        ndarray of float64, shape (n_trajectories, K)
+            Row ``i`` belongs to trajectory id ``trajectory_ids[i]`` (the order of
+            :meth:`split`); column ``k`` to ``world``'s feature ``k``.
+
+        Raises
+        ------
+        DemonstrationError
+            If a pair does not fit ``world`` (see :meth:`check`).
+        ParameterError
+            If ``discount`` is not a number in ``(0, 1]``.
+        """
+        mdp = as_mdp(world)
+        gamma = _count_discount(discount)
+        self.check(mdp)
+        order = np.argsort(self.trajectory, kind="stable")
+        traj = self.trajectory[order]
+        ids, first, inverse = np.unique(traj, return_index=True, return_inverse=True)
+        step = np.arange(traj.shape[0]) - first[inverse]
+        phi = mdp.features[self.states[order], self.actions[order]]  # (N, K)
+        if gamma != 1.0:
+            phi = phi * (gamma ** step.astype(np.float64))[:, None]
+        counts = np.zeros((ids.shape[0], mdp.n_features))
+        np.add.at(counts, inverse, phi)
+        return counts
+
     def to_xarray(self) -> xr.Dataset:
         """The pairs as a Dataset with dim ``"demo"`` and variables state, action, trajectory."""
         return xr.Dataset(
@@ -162,6 +221,18 @@ class Demonstrations:
             f"Demonstrations(n_pairs={len(self)}, n_trajectories={self.n_trajectories}, "
             f"n_states_visited={np.unique(self.states).size})"
         )
+
+
+def _count_discount(discount) -> float:
+    """``discount`` of :meth:`Demonstrations.feature_counts` as a float in ``(0, 1]``."""
+    if discount is None:
+        return 1.0
+    if isinstance(discount, bool) or not isinstance(discount, numbers.Real):
+        raise ParameterError(f"`discount` must be None or a number in (0, 1], got {discount!r}")
+    d = float(discount)
+    if not (0.0 < d <= 1.0):
+        raise ParameterError(f"`discount` must be None or lie in (0, 1], got {discount!r}")
+    return d
 
 
 def _choose_action(rng: np.random.Generator, Q_row, mask_row, beta) -> int:

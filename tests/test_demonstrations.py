@@ -341,3 +341,51 @@ def test_bad_weights_are_refused():
         demonstrate(world, [1.0, 2.0, 3.0])
     with pytest.raises(TypeError, match="world"):
         demonstrate("grid", [1.0, 2.0])
+
+
+# --- split() and feature_counts() -----------------------------------------------------------
+
+
+def test_split_returns_trajectories_in_id_order_keeping_step_order():
+    d = Demonstrations([3, 1, 4, 5, 2], [0, 2, 1, 1, 3], trajectory=[7, 2, 7, 2, 9])
+    np.testing.assert_array_equal(d.trajectory_ids, [2, 7, 9])
+    parts = d.split()
+    assert len(parts) == 3
+    np.testing.assert_array_equal(parts[0], [[1, 2], [5, 1]])
+    np.testing.assert_array_equal(parts[1], [[3, 0], [4, 1]])
+    np.testing.assert_array_equal(parts[2], [[2, 3]])
+    assert all(p.dtype == np.int64 for p in parts)
+    assert sum(len(p) for p in parts) == len(d)
+
+
+def test_feature_counts_sum_the_features_of_each_trajectory():
+    world = world_with_terminals(seed=3)
+    rng = np.random.default_rng(4)
+    live = np.flatnonzero(~world.terminal)
+    states = rng.choice(live, size=9)
+    actions = np.array([rng.choice(np.flatnonzero(world.action_mask[s])) for s in states])
+    traj = np.array([5, 5, 1, 5, 1, 1, 1, 8, 5])
+    d = Demonstrations(states, actions, trajectory=traj)
+    counts = d.feature_counts(world)
+    disc = d.feature_counts(world, discount=0.5)
+    assert counts.shape == disc.shape == (3, world.n_features)
+    for row, tid in enumerate([1, 5, 8]):
+        idx = np.flatnonzero(traj == tid)
+        phi = world.features[states[idx], actions[idx]]
+        np.testing.assert_allclose(counts[row], phi.sum(axis=0), rtol=1e-14)
+        weights = 0.5 ** np.arange(idx.size)
+        np.testing.assert_allclose(disc[row], weights @ phi, rtol=1e-14)
+    np.testing.assert_allclose(d.feature_counts(world, discount=1.0), counts, rtol=0)
+
+
+@pytest.mark.parametrize("discount", [0.0, -0.5, 1.5, np.nan, "0.9", True])
+def test_feature_counts_refuse_a_bad_discount(discount):
+    d = Demonstrations([0, 1], [0, 0])
+    with pytest.raises(ParameterError, match="`discount` must be None or"):
+        d.feature_counts(GridWorld(size=3, n_features=2), discount=discount)
+
+
+def test_feature_counts_validate_the_pairs_against_the_world():
+    d = Demonstrations([0, 20], [0, 0])
+    with pytest.raises(DemonstrationError, match=r"`states`\[1\] = 20 is out of range"):
+        d.feature_counts(GridWorld(size=3, n_features=2))
