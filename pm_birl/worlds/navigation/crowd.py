@@ -1,0 +1,283 @@
+"""A vectorised Helbing social-force crowd model for moving scenes.
+
+Each person ``i`` has a position ``x_i``, a velocity ``v_i`` and a desired velocity
+``v0_i`` (its walking speed along its heading, or the velocity of the flow it belongs
+to). Their acceleration is (Helbing & Molnar 1995; Helbing, Farkas & Vicsek 2000)::
+
+    dv_i/dt = (v0_i - v_i) / tau
+              + sum_{j != i, not related} A exp((2 r - d_ij) / B) n_ij w(phi_ij)
+              + sum_obstacles A_o exp((r - d_io) / B_o) n_io
+
+with ``d_ij`` the distance between centres, ``n_ij`` the unit vector from ``j`` to
+``i``, ``w(phi) = lam + (1 - lam) (1 + cos phi) / 2`` the anisotropy (``phi_ij`` the angle
+between ``i``'s direction of motion and ``-n_ij``: people react more to what is in front
+of them), ``d_io`` and ``n_io`` the distance to and outward normal of an obstacle. People
+in a relation do not repel each other (they keep standing or walking together). The
+speed is capped at ``max_speed_factor * |v0_i|`` (Helbing's ``v_max``; a standing person
+with ``v0 = 0`` is still allowed ``min_speed_cap`` so that others can push them aside).
+
+Integration is semi-implicit Euler with steps of at most ``dt`` seconds. Members of a
+flow that leave its region downstream re-enter it upstream (shifted back by the region's
+extent along the flow direction), so a flow is a steady stream.
+
+We wrote this model ourselves rather than adopt ``pysocialforce`` (last release 1.1.2,
+2020): importing it sets the *root* logger to DEBUG, adds a handler to it and creates a
+``file.log`` in the working directory, which a library must not do. ``pyrvo`` (ORCA)
+installs, but pulls in a full simulator (``ir-sim``, shapely, loguru, imageio, pyyaml) and
+models collision avoidance, not personal-space forces. See ``docs/navigation.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from pm_birl._validation import check_positive
+from pm_birl.errors import WorldError
+
+__all__ = ["SocialForceModel", "social_force_step", "crowd_trajectory", "simulate_crowd"]
+
+
+class _Obstacle(Protocol):
+    def distance_and_normal(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@dataclass(frozen=True)
+class SocialForceModel:
+    """Parameters of the social-force model (SI units).
+
+    Parameters
+    ----------
+    tau : float, default 0.5
+        Relaxation time (s) toward the desired velocity.
+    strength : float, default 2.1
+        ``A`` (m/s^2), person-person repulsion strength.
+    range_ : float, default 0.3
+        ``B`` (m), person-person repulsion range.
+    anisotropy : float, default 0.35
+        ``lam`` in ``[0, 1]``; 1 is isotropic.
+    person_radius : float, default 0.3
+        ``r`` (m), the radius of a person's body.
+    obstacle_strength : float, default 10.0
+        ``A_o`` (m/s^2).
+    obstacle_range : float, default 0.2
+        ``B_o`` (m).
+    max_speed_factor : float, default 1.3
+        Speed cap as a multiple of the desired speed.
+    min_speed_cap : float, default 0.5
+        Lowest speed cap (m/s), for people with a small desired speed.
+    dt : float, default 0.05
+        Largest integration step (s).
+    """
+
+    tau: float = 0.5
+    strength: float = 2.1
+    range_: float = 0.3
+    anisotropy: float = 0.35
+    person_radius: float = 0.3
+    obstacle_strength: float = 10.0
+    obstacle_range: float = 0.2
+    max_speed_factor: float = 1.3
+    min_speed_cap: float = 0.5
+    dt: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in (
+            "tau",
+            "strength",
+            "range_",
+            "person_radius",
+            "obstacle_strength",
+            "obstacle_range",
+            "max_speed_factor",
+            "min_speed_cap",
+            "dt",
+        ):
+            object.__setattr__(
+                self, name, check_positive(name, getattr(self, name), error=WorldError)
+            )
+        lam = self.anisotropy
+        if isinstance(lam, bool) or not isinstance(lam, int | float) or not (0.0 <= lam <= 1.0):
+            raise WorldError(f"`anisotropy` must be a number in [0, 1], got {lam!r}")
+        object.__setattr__(self, "anisotropy", float(lam))
+
+
+def social_force_step(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    desired: np.ndarray,
+    *,
+    model: SocialForceModel,
+    obstacles: Sequence[_Obstacle],
+    exempt: np.ndarray,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One semi-implicit Euler step of the social-force model.
+
+    Parameters
+    ----------
+    positions, velocities, desired : ndarray, shape (P, 2)
+        Positions (m), velocities and desired velocities (m/s).
+    model : SocialForceModel
+    obstacles : sequence of obstacles
+        Objects with ``distance_and_normal(xy) -> (d (P,), n (P, 2))``.
+    exempt : ndarray of bool, shape (P, P)
+        ``exempt[i, j]`` turns off the repulsion between ``i`` and ``j`` (related people,
+        and the diagonal).
+    dt : float
+        Step (s).
+
+    Returns
+    -------
+    positions, velocities : ndarray, shape (P, 2)
+    """
+    acc = (desired - velocities) / model.tau
+    n_people = positions.shape[0]
+    if n_people > 1:
+        diff = positions[:, None, :] - positions[None, :, :]  # from j to i
+        dist = np.sqrt(np.sum(diff * diff, axis=-1))
+        safe = np.where(exempt | (dist < 1e-12), np.inf, dist)
+        normal = diff / np.where(np.isfinite(safe), safe, 1.0)[..., None]
+        mag = model.strength * np.exp((2.0 * model.person_radius - safe) / model.range_)
+        speed = np.sqrt(np.sum(velocities * velocities, axis=-1))
+        e = velocities / np.where(speed > 1e-9, speed, 1.0)[:, None]
+        cos_phi = -np.sum(e[:, None, :] * normal, axis=-1)
+        lam = model.anisotropy
+        weight = lam + (1.0 - lam) * 0.5 * (1.0 + cos_phi)
+        acc = acc + np.sum((mag * weight)[..., None] * normal, axis=1)
+    for obstacle in obstacles:
+        d, n = obstacle.distance_and_normal(positions)
+        mag = model.obstacle_strength * np.exp((model.person_radius - d) / model.obstacle_range)
+        acc = acc + mag[:, None] * n
+    vel = velocities + dt * acc
+    cap = np.maximum(
+        model.max_speed_factor * np.sqrt(np.sum(desired * desired, axis=-1)), model.min_speed_cap
+    )
+    speed = np.sqrt(np.sum(vel * vel, axis=-1))
+    vel = vel * np.where(speed > cap, cap / np.where(speed > 0, speed, 1.0), 1.0)[:, None]
+    return positions + dt * vel, vel
+
+
+def _flow_extents(flow_regions, flow_directions, n_flows):
+    extents = []
+    for f in range(n_flows):
+        r = flow_regions[f]
+        corners = np.array([[r[0], r[1]], [r[0], r[3]], [r[2], r[1]], [r[2], r[3]]])
+        proj = corners @ flow_directions[f]
+        extents.append((float(proj.min()), float(proj.max())))
+    return extents
+
+
+def crowd_trajectory(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    desired: np.ndarray,
+    *,
+    model: SocialForceModel,
+    obstacles: Sequence[_Obstacle],
+    exempt: np.ndarray,
+    step: float,
+    n_steps: int,
+    flow_members: Sequence[np.ndarray] = (),
+    flow_regions: np.ndarray | None = None,
+    flow_directions: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """States of the crowd at ``n_steps + 1`` instants ``0, step, ..., n_steps * step``.
+
+    Parameters
+    ----------
+    positions, velocities, desired : ndarray, shape (P, 2)
+        Initial positions (m), velocities and desired velocities (m/s).
+    model : SocialForceModel
+    obstacles : sequence of obstacles
+        Objects with ``distance_and_normal(xy) -> (d (P,), n (P, 2))``.
+    exempt : ndarray of bool, shape (P, P)
+        Pairs that do not repel each other.
+    step : float
+        Integration step (s), > 0.
+    n_steps : int
+        Number of steps, >= 0.
+    flow_members : sequence of int arrays
+        Indices of the people in each flow; they re-enter their flow region upstream.
+    flow_regions : ndarray, shape (Fl, 4), optional
+        ``(x_min, y_min, x_max, y_max)`` of each flow.
+    flow_directions : ndarray, shape (Fl, 2), optional
+        Unit direction of each flow.
+
+    Returns
+    -------
+    positions, velocities : ndarray, shape (n_steps + 1, P, 2)
+        Row 0 is the initial state.
+    """
+    if not (math.isfinite(step) and step > 0):
+        raise WorldError(f"`step` must be a finite number of seconds > 0, got {step!r}")
+    if isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 0:
+        raise WorldError(f"`n_steps` must be an integer >= 0, got {n_steps!r}")
+    n_people = positions.shape[0]
+    out_pos = np.empty((n_steps + 1, n_people, 2))
+    out_vel = np.empty((n_steps + 1, n_people, 2))
+    pos = np.array(positions, dtype=np.float64)
+    vel = np.array(velocities, dtype=np.float64)
+    out_pos[0], out_vel[0] = pos, vel
+    extents = _flow_extents(flow_regions, flow_directions, len(flow_members))
+    for k in range(1, n_steps + 1):
+        if n_people:
+            pos, vel = social_force_step(
+                pos, vel, desired, model=model, obstacles=obstacles, exempt=exempt, dt=step
+            )
+            for f, members in enumerate(flow_members):
+                if members.size == 0:
+                    continue
+                lo, hi = extents[f]
+                past = pos[members] @ flow_directions[f] > hi
+                if past.any():
+                    pos[members[past]] -= (hi - lo) * flow_directions[f]
+        out_pos[k], out_vel[k] = pos, vel
+    return out_pos, out_vel
+
+
+def simulate_crowd(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    desired: np.ndarray,
+    *,
+    model: SocialForceModel,
+    obstacles: Sequence[_Obstacle],
+    exempt: np.ndarray,
+    duration: float,
+    flow_members: Sequence[np.ndarray] = (),
+    flow_regions: np.ndarray | None = None,
+    flow_directions: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Run the model for ``duration`` seconds and return the final state.
+
+    The duration is split into ``ceil(duration / model.dt)`` equal steps; the other
+    arguments are those of :func:`crowd_trajectory`.
+
+    Returns
+    -------
+    positions, velocities : ndarray, shape (P, 2)
+    """
+    if not (math.isfinite(duration) and duration >= 0):
+        raise WorldError(f"`duration` must be a finite number of seconds >= 0, got {duration!r}")
+    if duration == 0:
+        return np.array(positions, dtype=np.float64), np.array(velocities, dtype=np.float64)
+    n_steps = max(1, math.ceil(duration / model.dt - 1e-9))
+    pos, vel = crowd_trajectory(
+        positions,
+        velocities,
+        desired,
+        model=model,
+        obstacles=obstacles,
+        exempt=exempt,
+        step=duration / n_steps,
+        n_steps=n_steps,
+        flow_members=flow_members,
+        flow_regions=flow_regions,
+        flow_directions=flow_directions,
+    )
+    return pos[-1], vel[-1]

@@ -1,0 +1,361 @@
+"""Ready-made navigation scenes and the reference weights of Okal & Arras (ICRA 2016).
+
+Every preset is a 10 m x 10 m area and takes an explicit ``rng`` (a
+:class:`numpy.random.Generator` or an int seed); the same seed gives the same scene.
+
+* :func:`lobby`: related pairs standing and talking, a few single people, two pillars;
+  the robot crosses from left to right. Features: relation, social, goal deviation, time.
+* :func:`corridor`: a 5 m wide corridor between two walls, with a flow of people walking
+  along its lower lane; the robot starts in the upper lane and its goal is in the flow.
+  Features: density, flow heading, goal distance, time. Moving by default.
+* :func:`airport`: a hall with pillars, related pairs in its lower half and a flow across
+  its upper half; the goal is in the flow. All features. Moving by default.
+
+:func:`reference_weights` gives the learned weights of the paper for the polite,
+sociable, rude, merge and no-merge behaviours as pm_birl reward weights (negated costs).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from pm_birl.errors import ParameterError, WorldError
+from pm_birl.worlds.navigation.crowd import SocialForceModel
+from pm_birl.worlds.navigation.features import FEATURE_NAMES
+from pm_birl.worlds.navigation.scene import Circle, Flow, People, Rectangle, Scene, _as_rng
+
+__all__ = ["REFERENCE_COSTS", "reference_weights", "lobby", "corridor", "airport"]
+
+#: The paper's learned cost weights per behaviour, by feature (positive = cost).
+REFERENCE_COSTS: dict[str, dict[str, float]] = {
+    "polite": {"relation": 2.0, "social": 1.35, "goal_deviation": 0.002},
+    "sociable": {"relation": 1.0, "social": 0.25, "goal_deviation": 0.5},
+    "rude": {"relation": 0.0, "social": 0.0, "goal_deviation": 0.5},
+    "merge": {"density": 0.0001, "flow_heading": 12.75, "goal_distance": 0.0023},
+    "no_merge": {"density": 0.0, "flow_heading": 0.0, "goal_distance": 0.02},
+}
+
+_SOCIAL = ("relation", "social", "goal_deviation", "time")
+_FLOW = ("density", "flow_heading", "goal_distance", "time")
+#: Clearance (m) kept between placed people and the start or the goal.
+_KEEP_CLEAR = 1.0
+
+
+def reference_weights(behaviour: str, *, feature_names: Sequence[str] | None = None) -> np.ndarray:
+    """The paper's weights for a behaviour, as reward weights ``w`` with ``R = w . phi``.
+
+    Costs enter negated: polite is ``w = -[2.0, 1.35, 0.002]`` on
+    ``[relation, social, goal_deviation]``.
+
+    Parameters
+    ----------
+    behaviour : {"polite", "sociable", "rude", "merge", "no_merge"}
+    feature_names : sequence of str, optional
+        Order the weights by these names (any of ``FEATURE_NAMES``); features the
+        behaviour does not weigh get 0. By default the behaviour's three features.
+
+    Returns
+    -------
+    ndarray, shape (F,)
+    """
+    if behaviour not in REFERENCE_COSTS:
+        raise ParameterError(
+            f"`behaviour` must be one of {sorted(REFERENCE_COSTS)}, got {behaviour!r}"
+        )
+    costs = REFERENCE_COSTS[behaviour]
+    names = tuple(costs) if feature_names is None else tuple(feature_names)
+    for nm in names:
+        if nm not in FEATURE_NAMES:
+            raise ParameterError(
+                f"`feature_names` holds unknown feature {nm!r}; expected names from "
+                f"{FEATURE_NAMES}"
+            )
+    missing = [nm for nm, c in costs.items() if c != 0 and nm not in names]
+    if missing:
+        raise ParameterError(
+            f"`feature_names` = {names} lacks {missing}, which behaviour {behaviour!r} weighs"
+        )
+    return np.array([-costs.get(nm, 0.0) for nm in names])
+
+
+def _place(
+    rng: np.random.Generator,
+    n: int,
+    box: tuple[float, float, float, float],
+    *,
+    ok: Callable[[np.ndarray], bool],
+    placed: list[np.ndarray],
+    min_sep: float,
+    what: str,
+) -> list[np.ndarray]:
+    out = []
+    for k in range(n):
+        for _ in range(2000):
+            p = rng.uniform(box[:2], box[2:])
+            if ok(p) and all(np.hypot(*(p - q)) >= min_sep for q in placed + out):
+                out.append(p)
+                break
+        else:
+            raise WorldError(
+                f"could not place {what} {k} of {n} in the box {box} with {min_sep} m between "
+                "people: ask for fewer"
+            )
+    return out
+
+
+def _count(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+        raise ParameterError(f"`{name}` must be an integer >= 0, got {value!r}")
+    return int(value)
+
+
+def _pairs(rng, n_groups, box, ok, placed, *, what="group"):
+    """Pairs of people standing 0.9-1.3 m apart, facing each other."""
+    positions, headings = [], []
+    relations = []
+    for g in range(n_groups):
+        for _ in range(2000):
+            (centre,) = _place(rng, 1, box, ok=ok, placed=placed, min_sep=1.6, what=what)
+            gap = rng.uniform(0.9, 1.3)
+            ang = rng.uniform(-math.pi, math.pi)
+            off = 0.5 * gap * np.array([math.cos(ang), math.sin(ang)])
+            a, b = centre - off, centre + off
+            if ok(a) and ok(b) and all(np.hypot(*(p - q)) >= 1.2 for p in (a, b) for q in placed):
+                break
+        else:
+            raise WorldError(f"could not place {what} {g} of {n_groups}: ask for fewer")
+        base = len(placed)
+        placed.extend([a, b])
+        positions.extend([a, b])
+        headings.extend([ang, ang + math.pi])
+        relations.append([base, base + 1])
+    return positions, headings, relations
+
+
+def _clear_of(scene_free: Callable[[np.ndarray], bool], points: Sequence[np.ndarray]):
+    def ok(p: np.ndarray) -> bool:
+        return scene_free(p) and all(np.hypot(*(p - q)) >= _KEEP_CLEAR for q in points)
+
+    return ok
+
+
+def _free_fn(area, obstacles, clearance):
+    def free(p: np.ndarray) -> bool:
+        if not (
+            clearance <= p[0] <= area[0] - clearance and clearance <= p[1] <= area[1] - clearance
+        ):
+            return False
+        return all(ob.distance(p[None])[0] >= clearance for ob in obstacles)
+
+    return free
+
+
+def lobby(
+    *,
+    rng: np.random.Generator | int,
+    n_groups: int = 3,
+    n_singles: int = 3,
+    moving: bool = False,
+) -> Scene:
+    """A 10 m x 10 m lobby with related pairs standing and talking.
+
+    The robot starts at ``(1, 5)`` facing +x; the goal is ``(9, 5)``. Two pillars
+    (radius 0.4 m) stand at ``(5, 8.5)`` and ``(5, 1.5)``. Each group is a related pair
+    0.9-1.3 m apart, facing each other, standing (speed 0), its centre drawn uniformly in
+    ``[2.5, 7.5] x [2, 8]``; single people stand or stroll (speed uniform in
+    ``[0, 0.8]`` m/s, random heading) anywhere in the hall. People keep 1 m from the start
+    and the goal.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator or int
+    n_groups : int, default 3
+    n_singles : int, default 3
+    moving : bool, default False
+        Move the people with the default :class:`SocialForceModel`.
+
+    Returns
+    -------
+    Scene
+        ``feature_names = ("relation", "social", "goal_deviation", "time")``.
+    """
+    gen = _as_rng(rng)
+    n_groups = _count("n_groups", n_groups)
+    n_singles = _count("n_singles", n_singles)
+    area = (10.0, 10.0)
+    start = np.array([1.0, 5.0, 0.0])
+    goal = np.array([9.0, 5.0])
+    obstacles = (Circle([5.0, 8.5], 0.4), Circle([5.0, 1.5], 0.4))
+    ok = _clear_of(_free_fn(area, obstacles, 0.35), [start[:2], goal])
+    placed: list[np.ndarray] = []
+    pos, head, rel = _pairs(gen, n_groups, (2.5, 2.0, 7.5, 8.0), ok, placed)
+    speeds = [0.0] * len(pos)
+    singles = _place(
+        gen,
+        n_singles,
+        (0.0, 0.0, 10.0, 10.0),
+        ok=ok,
+        placed=placed,
+        min_sep=0.8,
+        what="single person",
+    )
+    pos += singles
+    head += list(gen.uniform(-math.pi, math.pi, size=n_singles))
+    speeds += list(gen.uniform(0.0, 0.8, size=n_singles))
+    return Scene(
+        area,
+        start,
+        goal,
+        obstacles=obstacles,
+        people=People(np.array(pos).reshape(-1, 2), np.array(head), np.array(speeds)),
+        relations=np.array(rel, dtype=np.int64).reshape(-1, 2),
+        feature_names=_SOCIAL,
+        crowd=SocialForceModel() if moving else None,
+    )
+
+
+def corridor(
+    *,
+    rng: np.random.Generator | int,
+    n_people: int = 10,
+    flow_speed: float = 1.2,
+    moving: bool = True,
+) -> Scene:
+    """A 10 m x 10 m area holding a corridor with a flow of people walking in +x.
+
+    Walls fill ``y < 2.5`` and ``y > 7.5``; the flow runs along the lower lane
+    ``[0, 10] x [2.5, 5]`` at ``flow_speed`` m/s, its members drawn uniformly in the
+    lane (0.35 m from the wall, 0.8 m apart). The robot starts in the upper lane at
+    ``(1, 6.5)`` facing +x; the goal, ``(9, 3.75)``, is in the flow, so reaching it means
+    merging.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator or int
+    n_people : int, default 10
+    flow_speed : float, default 1.2
+        m/s, >= 0.
+    moving : bool, default True
+        Move the people with the default :class:`SocialForceModel` (flow members that
+        leave the lane at x = 10 re-enter at x = 0).
+
+    Returns
+    -------
+    Scene
+        ``feature_names = ("density", "flow_heading", "goal_distance", "time")``.
+    """
+    gen = _as_rng(rng)
+    n_people = _count("n_people", n_people)
+    area = (10.0, 10.0)
+    obstacles = (Rectangle(0.0, 0.0, 10.0, 2.5), Rectangle(0.0, 7.5, 10.0, 10.0))
+    start = np.array([1.0, 6.5, 0.0])
+    goal = np.array([9.0, 3.75])
+    lane = Rectangle(0.0, 2.5, 10.0, 5.0)
+    ok = _free_fn(area, obstacles, 0.35)
+    pos = _place(
+        gen, n_people, (0.0, 2.5, 10.0, 5.0), ok=ok, placed=[], min_sep=0.8, what="flow member"
+    )
+    flow = Flow(lane, [1.0, 0.0], flow_speed, np.arange(n_people))
+    return Scene(
+        area,
+        start,
+        goal,
+        obstacles=obstacles,
+        people=People(
+            np.array(pos).reshape(-1, 2), np.zeros(n_people), np.full(n_people, flow.speed)
+        ),
+        flows=(flow,),
+        feature_names=_FLOW,
+        crowd=SocialForceModel() if moving else None,
+    )
+
+
+def airport(
+    *,
+    rng: np.random.Generator | int,
+    n_groups: int = 2,
+    n_flow: int = 8,
+    n_singles: int = 2,
+    flow_speed: float = 1.0,
+    moving: bool = True,
+) -> Scene:
+    """A 10 m x 10 m airport hall mixing standing groups and a flow.
+
+    Pillars (radius 0.4 m) at ``(3, 5)`` and ``(7, 5)``. The flow crosses the upper
+    half, ``[0, 10] x [6, 8.5]``, in +x at ``flow_speed`` m/s; related pairs stand in
+    ``[2, 8] x [1.5, 4.5]`` (as in :func:`lobby`); single people stroll anywhere below
+    the flow. The robot starts at ``(0.8, 2.5)`` facing +x; the goal is ``(9.2, 7.25)``,
+    in the flow.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator or int
+    n_groups, n_flow, n_singles : int
+        Related pairs, flow members and single people.
+    flow_speed : float, default 1.0
+        m/s, >= 0.
+    moving : bool, default True
+
+    Returns
+    -------
+    Scene
+        All of ``FEATURE_NAMES``.
+    """
+    gen = _as_rng(rng)
+    n_groups = _count("n_groups", n_groups)
+    n_flow = _count("n_flow", n_flow)
+    n_singles = _count("n_singles", n_singles)
+    area = (10.0, 10.0)
+    obstacles = (Circle([3.0, 5.0], 0.4), Circle([7.0, 5.0], 0.4))
+    start = np.array([0.8, 2.5, 0.0])
+    goal = np.array([9.2, 7.25])
+    ok = _clear_of(_free_fn(area, obstacles, 0.35), [start[:2], goal])
+    placed: list[np.ndarray] = []
+    pos, head, rel = _pairs(gen, n_groups, (2.0, 1.5, 8.0, 4.5), ok, placed)
+    speeds = [0.0] * len(pos)
+    flow_pos = _place(
+        gen,
+        n_flow,
+        (0.0, 6.0, 10.0, 8.5),
+        ok=_free_fn(area, obstacles, 0.35),
+        placed=placed,
+        min_sep=0.8,
+        what="flow member",
+    )
+    first_flow = len(pos)
+    placed.extend(flow_pos)
+    pos += flow_pos
+    head += [0.0] * n_flow
+    speeds += [float(flow_speed)] * n_flow
+    singles = _place(
+        gen,
+        n_singles,
+        (0.0, 0.0, 10.0, 5.5),
+        ok=ok,
+        placed=placed,
+        min_sep=0.8,
+        what="single person",
+    )
+    pos += singles
+    head += list(gen.uniform(-math.pi, math.pi, size=n_singles))
+    speeds += list(gen.uniform(0.0, 0.8, size=n_singles))
+    flow = Flow(
+        Rectangle(0.0, 6.0, 10.0, 8.5),
+        [1.0, 0.0],
+        flow_speed,
+        np.arange(first_flow, first_flow + n_flow),
+    )
+    return Scene(
+        area,
+        start,
+        goal,
+        obstacles=obstacles,
+        people=People(np.array(pos).reshape(-1, 2), np.array(head), np.array(speeds)),
+        relations=np.array(rel, dtype=np.int64).reshape(-1, 2),
+        flows=(flow,),
+        feature_names=FEATURE_NAMES,
+        crowd=SocialForceModel() if moving else None,
+    )
