@@ -272,7 +272,7 @@ def _fit_module():
         return None
     from pm_birl.fitting import fit as fit_module
 
-    return fit_module
+    return fit_module if callable(getattr(fit_module, "fit", None)) else None
 
 
 def _posterior_point(idata) -> dict[str, np.ndarray]:
