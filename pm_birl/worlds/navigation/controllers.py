@@ -48,8 +48,8 @@ Poses are integrated with time step ``dt`` by the midpoint rule in the heading
 saturated commands plus independent Gaussian actuation errors,
 ``v + noise_v * e1`` and ``omega + noise_omega * e2`` (``e1, e2 ~ N(0, 1)``, drawn every
 step from the given ``rng``). A rollout *succeeds* if it arrives within ``max_duration``
-seconds and every pose up to its arrival is free, ``scene.is_free(xy,
-margin=scene.robot_radius)``. After arrival (or at ``max_duration``) a rollout's pose is
+seconds and every pose up to its arrival is free, ``scene.is_free(xy)`` (a scene keeps
+the robot's radius clear of obstacles in ``is_free``). After arrival (or at ``max_duration``) a rollout's pose is
 held fixed.
 """
 
@@ -374,7 +374,7 @@ class POSQController:
         B, T = runs.poses.shape[:2]
         valid = np.arange(T)[None, :] <= runs.n_steps[:, None]
         xy = runs.poses[..., :2][valid]
-        free = np.asarray(scene.is_free(xy, margin=scene.robot_radius), dtype=bool)
+        free = np.asarray(scene.is_free(xy), dtype=bool)
         if free.shape != (xy.shape[0],):
             raise TypeError(
                 f"`scene.is_free` must return a boolean array of shape ({xy.shape[0]},), got "
@@ -399,8 +399,10 @@ class POSQController:
         Parameters
         ----------
         scene : Scene
-            Anything with ``is_free(xy, *, margin)``, ``robot_radius`` and
-            ``path_features(path, dt)`` (see :mod:`pm_birl.worlds.navigation`).
+            Anything with ``is_free(xy)``, ``feature_names`` and ``path_features(path, dt)``
+            (and optionally the batched ``paths_features(paths, dt)``), such as
+            :class:`pm_birl.worlds.navigation.Scene`. In a moving scene every edge is scored
+            from the scene's clock (``t0 = scene.time``): a graph is time-invariant.
         starts, targets : array_like, shape (E, 3)
             Start (source vertex) and target (target vertex) poses.
         rng : Generator or int
@@ -445,14 +447,20 @@ class POSQController:
 
         F = len(scene.feature_names)
         features = np.full((E, F), np.nan)
-        for e in ok:
-            f = np.asarray(scene.path_features(trajectories[e], self.dt), dtype=np.float64)
-            if f.shape != (F,):
+        batched = getattr(scene, "paths_features", None)
+        lengths = nominal.n_steps[ok]
+        for T in np.unique(lengths):
+            group = ok[lengths == T]
+            if callable(batched):
+                f = np.asarray(batched(nominal.poses[group, : T + 1], self.dt), dtype=np.float64)
+            else:
+                f = np.array([scene.path_features(trajectories[e], self.dt) for e in group])
+            if f.shape != (group.size, F):
                 raise TypeError(
-                    f"`scene.path_features` must return shape ({F},) (one value per feature "
-                    f"{tuple(scene.feature_names)}), got shape {f.shape}"
+                    f"`scene.path_features` must give {F} values per path (one per feature "
+                    f"{tuple(scene.feature_names)}), got shape {f.shape} for {group.size} paths"
                 )
-            features[e] = f
+            features[group] = f
         logger.debug(
             "evaluated %d edges (%d nominal successes) with %d rollouts each", E, ok.size, R
         )
