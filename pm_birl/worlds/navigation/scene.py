@@ -510,6 +510,12 @@ class Scene:
         Returns
         -------
         ndarray, shape (n, 2)
+
+        Raises
+        ------
+        WorldError
+            If 200 rounds of ``max(2 * missing, 16)`` candidates do not give ``n`` free
+            points (the free space is a tiny fraction of the area).
         """
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             raise WorldError(f"`n` must be an integer >= 0, got {n!r}")
