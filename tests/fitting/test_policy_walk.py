@@ -1,0 +1,376 @@
+"""PolicyWalk: input checks, the compiled kernels, the PyMC step protocol, and the posterior.
+
+The posterior is checked twice: against the exact lattice posterior of a 2-feature world,
+enumerated point by point with the planner (fast), and against NUTS (nutpie, slow).
+"""
+
+from __future__ import annotations
+
+import arviz as az
+import numpy as np
+import pymc as pm
+import pytest
+from scipy.special import logsumexp
+
+import pm_birl
+from pm_birl.errors import ParameterError
+from pm_birl.fitting import _policy_walk_kernels as pwk
+from pm_birl.fitting.policy_walk import PolicyWalk
+from pm_birl.planning import kernels as planner
+
+
+@pytest.fixture(scope="module")
+def small():
+    """4x4 grid, 2 features, half coverage, beta 1, uniform(-2, 2): a wide posterior."""
+    world = pm_birl.GridWorld(size=4, n_features=2, slip=0.1, seed=0)
+    demos = pm_birl.demonstrate(world, [1.0, -1.0], coverage=0.5, rng=0)
+    model = pm_birl.boltzmann_model(world, demos, beta=1.0, prior="uniform", prior_scale=2.0)
+    return world, demos, model
+
+
+@pytest.fixture(scope="module")
+def sharp():
+    """4x4 grid, 2 features, full coverage, beta 5: large log ratios between neighbours."""
+    world = pm_birl.GridWorld(size=4, n_features=2, slip=0.1, seed=1)
+    demos = pm_birl.demonstrate(world, [1.0, -0.5], rng=0)
+    model = pm_birl.boltzmann_model(world, demos, beta=5.0, prior="normal", prior_scale=1.0)
+    return world, demos, model
+
+
+def _boltzmann_logpost(mdp, demos, w, beta, scale):
+    """Independent reference: uniform(-scale, scale) prior + Boltzmann loglik, in NumPy."""
+    if np.any(np.abs(w) >= scale):
+        return -np.inf
+    Q = pm_birl.optimal_q(mdp, w)
+    logits = np.where(mdp.action_mask, beta * Q, -np.inf)[demos.states]
+    ll = logits[np.arange(len(demos)), demos.actions] - logsumexp(logits, axis=1)
+    return ll.sum() - len(w) * np.log(2 * scale)
+
+
+# --------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"delta": 0.0}, "delta"),
+        ({"delta": -0.1}, "delta"),
+        ({"delta": 0.1, "rmax": 0.0}, "rmax"),
+        ({"delta": 0.5, "rmax": 0.2}, "delta"),
+        ({"delta": 0.1, "n_steps": 0}, "n_steps"),
+    ],
+)
+def test_bad_parameters_raise(small, kwargs, match):
+    _, _, model = small
+    with model, pytest.raises(ParameterError, match=match):
+        PolicyWalk(**kwargs)
+
+
+def test_vars_must_be_w():
+    world = pm_birl.GridWorld(size=3, n_features=2, seed=0)
+    demos = pm_birl.demonstrate(world, [1.0, -1.0], rng=0)
+    model = pm_birl.boltzmann_model(
+        world, demos, beta=pm.Gamma.dist(alpha=2.0, beta=0.5), prior="normal"
+    )
+    with model:
+        with pytest.raises(ParameterError, match="vars"):
+            PolicyWalk([model["beta"]], delta=0.1, rmax=3.0)
+        with pytest.raises(ParameterError, match="vars"):
+            PolicyWalk([model["w"], model["beta"]], delta=0.1, rmax=3.0)
+        # the normal prior needs an explicit box
+        with pytest.raises(ParameterError, match="rmax"):
+            PolicyWalk(delta=0.1)
+
+
+def test_custom_prior_and_foreign_model_raise():
+    world = pm_birl.GridWorld(size=3, n_features=2, seed=0)
+    demos = pm_birl.demonstrate(world, [1.0, -1.0], rng=0)
+    model = pm_birl.boltzmann_model(world, demos, prior=pm.StudentT.dist(nu=3, shape=2))
+    with model, pytest.raises(ParameterError, match="custom prior"):
+        PolicyWalk(delta=0.1, rmax=2.0)
+    with pm.Model() as plain:
+        pm.Normal("w", shape=2)
+    with plain, pytest.raises(ParameterError, match="model spec"):
+        PolicyWalk(delta=0.1, rmax=2.0)
+
+
+def test_logp_check_catches_an_extra_term():
+    world = pm_birl.GridWorld(size=3, n_features=2, seed=0)
+    demos = pm_birl.demonstrate(world, [1.0, -1.0], rng=0)
+    model = pm_birl.boltzmann_model(world, demos, prior="uniform", prior_scale=1.0)
+    with model:
+        pm.Potential("extra", 3.0 * model["w"][0])
+        with pytest.raises(ParameterError, match="does not match"):
+            PolicyWalk(delta=0.1)
+
+
+def test_initial_point_outside_the_box_raises(small):
+    _, _, model = small
+    with model:
+        step = PolicyWalk(delta=0.1, rmax=1.0, check_logp=False)
+    point = {"w_interval__": np.log(np.array([3.5, 2.0]) / np.array([0.5, 2.0]))}  # w = (1.5, 0)
+    with pytest.raises(ParameterError, match="outside the lattice box"):
+        step.step(point)
+
+
+# --------------------------------------------------------------------------- kernels
+def test_optimal_at_uses_the_proposal_and_matches_the_planner():
+    """Q^pi is taken at the proposed w: the cheap path and the re-solve both give Q*(w')."""
+    world = pm_birl.GridWorld(size=5, n_features=3, slip=0.1, seed=2)
+    mdp = world.mdp
+    arrays = (
+        mdp.indptr, mdp.indices, mdp.probs, mdp.features, mdp.action_mask, mdp.terminal,
+        mdp.discount,
+    )  # fmt: skip
+    planner_args = (256, 1e-10, 1_000_000, 10_000)
+    rng = np.random.default_rng(3)
+    delta = 0.25
+    n_resolved = n_cheap = 0
+    live = ~mdp.terminal
+    for _ in range(60):
+        w = rng.integers(-4, 5, size=3) * delta
+        pi, psi, _, _ = planner.policy_iteration(
+            w, np.zeros(mdp.n_states, np.int64), *arrays, *planner_args
+        )
+        k = rng.integers(3)
+        w_new = w.copy()
+        w_new[k] += delta * rng.choice([-1, 1])
+        pi1, _, Q1, resolved = pwk.optimal_at(w_new, pi, psi, *arrays, *planner_args)
+        Q_ref = pm_birl.optimal_q(mdp, w_new)
+        np.testing.assert_allclose(Q1[mdp.action_mask], Q_ref[mdp.action_mask], atol=1e-9)
+        # pi1 is optimal at the proposal (ties allowed) and matches optimal_policy off ties
+        V_ref = Q_ref.max(axis=1)
+        assert np.all(Q_ref[np.arange(mdp.n_states), pi1][live] >= V_ref[live] - 1e-9)
+        ref_pi = pm_birl.optimal_policy(mdp, w_new)
+        gaps = np.sort(np.where(mdp.action_mask, Q_ref, -np.inf), axis=1)
+        untied = live & (gaps[:, -1] - gaps[:, -2] > 1e-8)
+        np.testing.assert_array_equal(pi1[untied], ref_pi[untied])
+        # a re-solve happens exactly when the old policy is no longer optimal
+        old_is_optimal = np.all(Q_ref[np.arange(mdp.n_states), pi][live] >= V_ref[live] - 1e-9)
+        assert resolved != old_is_optimal
+        n_resolved += resolved
+        n_cheap += not resolved
+    assert n_resolved >= 5 and n_cheap >= 5  # both paths were exercised
+
+
+def test_log_prior_kernels_match_pymc():
+    w = np.array([0.3, -1.2, 0.05])
+    b = np.float64(1.5)  # a Python 1.5 would become a float32 constant in PyTensor
+    for name, dist in [
+        ("normal", pm.Normal.dist(0.0, b)),
+        ("laplace", pm.Laplace.dist(0.0, b)),
+        ("uniform", pm.Uniform.dist(-b, b)),
+    ]:
+        ref = float(pm.logp(dist, w).sum().eval())
+        assert pwk.log_prior(w, pwk.PRIOR_CODES[name], 1.5) == pytest.approx(ref, abs=1e-12)
+    # the box is open: its boundary is outside the support
+    assert pwk.log_prior(np.array([1.5, 0.0]), pwk.PRIOR_CODES["uniform"], 1.5) == -np.inf
+
+
+# --------------------------------------------------------------------------- step protocol
+def test_acceptance_is_exp_of_the_log_posterior_difference(sharp):
+    """From a fixed point, each neighbour is reached with probability min(1, e^d) / (2K)."""
+    world, _, model = sharp
+    delta = 0.3
+    with model:
+        step = PolicyWalk(delta=delta, rmax=3.0, n_steps=1, rng=11)
+    logp = model.compile_logp(jacobian=False)
+    w0 = np.array([0.6, -0.3])
+    start = {"w": w0.copy()}
+    lp0 = float(logp(start))
+    neighbours, probs = [], []
+    for k in range(2):
+        for s in (-1, 1):
+            w1 = w0.copy()
+            w1[k] += s * delta
+            d = float(logp({"w": w1})) - lp0
+            neighbours.append(w1)
+            probs.append(min(1.0, np.exp(d)))
+    probs = np.array(probs)
+    assert probs.min() < 0.5  # the log ratio matters here
+    n = 4000
+    counts = np.zeros(4)
+    accept_stats = np.empty(n)
+    for i in range(n):
+        new, [stats] = step.step(start)
+        accept_stats[i] = stats["accept"]
+        for j, w1 in enumerate(neighbours):
+            if np.allclose(new["w"], w1):
+                counts[j] += 1
+        assert stats["accepted"] == (not np.allclose(new["w"], w0))
+    # the recorded acceptance probability is one of min(1, exp(d)) of the neighbours
+    assert np.all(np.min(np.abs(accept_stats[:, None] - probs[None, :]), axis=1) < 1e-9)
+    expected = probs / 4
+    se = np.sqrt(expected * (1 - expected) / n)
+    np.testing.assert_array_less(np.abs(counts / n - expected), 4 * se + 1e-12)
+
+
+def test_every_draw_is_returned_and_rejections_repeat(small):
+    _, _, model = small
+    with model:
+        idata = pm.sample(
+            300,
+            tune=50,
+            step=PolicyWalk(delta=0.05, n_steps=1),
+            chains=2,
+            cores=1,
+            random_seed=5,
+            progressbar=False,
+            compute_convergence_checks=False,
+        )
+    w = idata.posterior["w"].values
+    assert w.shape == (2, 300, 2)
+    st = idata.sample_stats
+    for name in ("accept", "accept_rate", "accepted", "policy_changed", "n_resolves", "logp"):
+        assert name in st
+    accepted = st["accepted"].values
+    same = np.all(w[:, 1:] == w[:, :-1], axis=-1)
+    np.testing.assert_array_equal(same, ~accepted[:, 1:])
+    assert 0 < accepted.mean() < 1  # both kinds of draws occur
+    # every draw is on the lattice
+    np.testing.assert_allclose(w / 0.05, np.rint(w / 0.05), atol=1e-9)
+
+
+def test_seeded_runs_reproduce_and_cores_agree(small):
+    _, _, model = small
+
+    def run(seed, cores):
+        with model:
+            return (
+                pm.sample(
+                    100,
+                    tune=10,
+                    step=PolicyWalk(delta=0.05, n_steps=5),
+                    chains=2,
+                    cores=cores,
+                    random_seed=seed,
+                    progressbar=False,
+                    compute_convergence_checks=False,
+                )
+                .posterior["w"]
+                .values
+            )
+
+    a, b, c = run(7, 1), run(7, 1), run(8, 1)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    # two processes: the step pickles, and each chain gets the same stream as sequentially
+    np.testing.assert_array_equal(run(7, 2), a)
+
+
+def test_step_pickles_and_continues_identically(small):
+    """PyMC's spawned workers cloudpickle the step: the copy must walk exactly as the original.
+
+    (Plain ``pickle`` fails on the model itself, whose interval transform holds a local
+    function; PyMC always uses cloudpickle.)
+    """
+    import cloudpickle
+
+    _, _, model = small
+    with model:
+        step = PolicyWalk(delta=0.05, n_steps=50, rng=4)
+    point = model.initial_point()
+    point, _ = step.step(point)
+    copy = cloudpickle.loads(cloudpickle.dumps(step))
+    a, [sa] = step.step(point)
+    b, [sb] = copy.step(point)
+    np.testing.assert_array_equal(a["w_interval__"], b["w_interval__"])
+    assert sa == sb
+
+
+def test_free_beta_is_read_from_the_point():
+    world = pm_birl.GridWorld(size=3, n_features=2, seed=0)
+    demos = pm_birl.demonstrate(world, [1.0, -1.0], rng=0)
+    model = pm_birl.boltzmann_model(
+        world, demos, beta=pm.Gamma.dist(alpha=4.0, beta=2.0), prior="laplace"
+    )
+    with model:
+        step = PolicyWalk(delta=0.1, rmax=3.0, n_steps=1, rng=0)
+    logp = model.compile_logp(jacobian=False)
+    point = {"w": np.array([0.5, -0.5]), "beta_log__": np.log(np.array(3.0))}
+    _, [stats] = step.step(point)
+    # the cached log posterior of the start matches the model at beta = 3 up to beta's prior
+    lp_model = float(logp(point))
+    beta_prior = float(pm.logp(pm.Gamma.dist(alpha=4.0, beta=2.0), 3.0).eval())
+    chain_lp = step._logpost(np.array([0.5, -0.5]), pm_birl.optimal_q(world, [0.5, -0.5]), 3.0)
+    assert chain_lp == pytest.approx(lp_model - beta_prior, abs=1e-8)
+    assert np.isfinite(stats["logp"])
+
+
+# --------------------------------------------------------------------------- posterior
+def _lattice_posterior(world, demos, *, delta, scale, beta):
+    mdp = world.mdp
+    n = int(np.floor(scale / delta + 1e-9))
+    grid = np.arange(-n, n + 1) * delta
+    lp = np.array([[_boltzmann_logpost(mdp, demos, np.array([a, b]), beta, scale) for b in grid]
+                   for a in grid])  # fmt: skip
+    p = np.exp(lp - lp.max())
+    return grid, p / p.sum()
+
+
+def _discrete_quantile(grid, pmf, q):
+    return grid[np.searchsorted(np.cumsum(pmf), q)]
+
+
+def test_posterior_matches_the_exact_lattice_posterior(small):
+    world, demos, model = small
+    delta = 0.1
+    grid, p = _lattice_posterior(world, demos, delta=delta, scale=2.0, beta=1.0)
+    with model:
+        idata = pm.sample(
+            1500,
+            tune=100,
+            step=PolicyWalk(delta=delta, n_steps=20),
+            chains=4,
+            cores=1,
+            random_seed=3,
+            progressbar=False,
+            compute_convergence_checks=False,
+        )
+    w = idata.posterior["w"]
+    marg = [p.sum(axis=1), p.sum(axis=0)]
+    mcse_mean = az.mcse(idata, var_names=["w"], method="mean")["w"].values
+    means = w.mean(("chain", "draw")).values
+    for k in range(2):
+        exact = float(np.dot(grid, marg[k]))
+        assert abs(means[k] - exact) <= 4 * mcse_mean[k], (k, means[k], exact)
+    for q in (0.05, 0.5, 0.95):
+        mcse_q = az.mcse(idata, var_names=["w"], method="quantile", prob=q)["w"].values
+        est = w.quantile(q, ("chain", "draw")).values
+        for k in range(2):
+            exact = _discrete_quantile(grid, marg[k], q)
+            # a sample quantile of lattice draws can sit one lattice point off the exact one
+            assert abs(est[k] - exact) <= 4 * mcse_q[k] + delta, (q, k, est[k], exact)
+
+
+@pytest.mark.slow
+def test_posterior_matches_nuts(small):
+    _, _, model = small
+    with model:
+        nuts = pm.sample(
+            1000, tune=1000, chains=4, nuts_sampler="nutpie", random_seed=2, progressbar=False
+        )
+        walk = pm.sample(
+            4000,
+            tune=200,
+            step=PolicyWalk(delta=0.02, n_steps=100),
+            chains=4,
+            cores=1,
+            random_seed=2,
+            progressbar=False,
+            compute_convergence_checks=False,
+        )
+    assert float(az.rhat(walk, var_names=["w"])["w"].max()) < 1.02
+
+    def combined(method, **kw):
+        a = az.mcse(nuts, var_names=["w"], method=method, **kw)["w"].values
+        b = az.mcse(walk, var_names=["w"], method=method, **kw)["w"].values
+        return np.sqrt(a**2 + b**2)
+
+    diff = walk.posterior["w"].mean(("chain", "draw")) - nuts.posterior["w"].mean(
+        ("chain", "draw")
+    )
+    np.testing.assert_array_less(np.abs(diff.values), 4 * combined("mean"))
+    for q in (0.05, 0.5, 0.95):
+        d = walk.posterior["w"].quantile(q, ("chain", "draw")) - nuts.posterior["w"].quantile(
+            q, ("chain", "draw")
+        )
+        np.testing.assert_array_less(np.abs(d.values), 4 * combined("quantile", prob=q))
