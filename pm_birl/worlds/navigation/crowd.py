@@ -15,6 +15,7 @@ of them), ``d_io`` and ``n_io`` the distance to and outward normal of an obstacl
 in a relation do not repel each other (they keep standing or walking together). The
 speed is capped at ``max_speed_factor * |v0_i|`` (Helbing's ``v_max``; a standing person
 with ``v0 = 0`` is still allowed ``min_speed_cap`` so that others can push them aside).
+Flow members pushed out of their flow's region steer back to it (``lane_gain``).
 
 Integration is semi-implicit Euler with steps of at most ``dt`` seconds. Members of a
 flow that leave its region downstream re-enter it upstream (shifted back by the region's
@@ -72,6 +73,10 @@ class SocialForceModel:
         Lowest speed cap (m/s), for people with a small desired speed.
     dt : float, default 0.05
         Largest integration step (s).
+    lane_gain : float, default 1.0
+        ``k`` (1/s): a flow member outside its flow's region adds ``k (q - x)`` to its
+        desired velocity, ``q`` the nearest point of the region, so that pushed-out
+        members drift back into their stream.
     """
 
     tau: float = 0.5
@@ -84,6 +89,7 @@ class SocialForceModel:
     max_speed_factor: float = 1.3
     min_speed_cap: float = 0.5
     dt: float = 0.05
+    lane_gain: float = 1.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -96,6 +102,7 @@ class SocialForceModel:
             "max_speed_factor",
             "min_speed_cap",
             "dt",
+            "lane_gain",
         ):
             object.__setattr__(
                 self, name, check_positive(name, getattr(self, name), error=WorldError)
@@ -224,10 +231,19 @@ def crowd_trajectory(
     vel = np.array(velocities, dtype=np.float64)
     out_pos[0], out_vel[0] = pos, vel
     extents = _flow_extents(flow_regions, flow_directions, len(flow_members))
+    base = np.array(desired, dtype=np.float64)
     for k in range(1, n_steps + 1):
         if n_people:
+            want = base
+            if flow_members:
+                want = base.copy()
+                for f, members in enumerate(flow_members):
+                    r = flow_regions[f]
+                    x = pos[members]
+                    q = np.clip(x, r[:2], r[2:])
+                    want[members] += model.lane_gain * (q - x)
             pos, vel = social_force_step(
-                pos, vel, desired, model=model, obstacles=obstacles, exempt=exempt, dt=step
+                pos, vel, want, model=model, obstacles=obstacles, exempt=exempt, dt=step
             )
             for f, members in enumerate(flow_members):
                 if members.size == 0:

@@ -1,0 +1,89 @@
+"""Scene presets and the paper's reference weights."""
+
+import numpy as np
+import pytest
+
+from pm_birl.errors import ParameterError
+from pm_birl.worlds.navigation.features import FEATURE_NAMES
+from pm_birl.worlds.navigation.presets import airport, corridor, lobby, reference_weights
+
+
+@pytest.mark.parametrize("make", [lobby, corridor, airport])
+def test_presets_are_seeded_valid_and_ten_by_ten(make):
+    a, b, c = make(rng=4), make(rng=np.random.default_rng(4)), make(rng=5)
+    assert a.area == (10.0, 10.0)
+    np.testing.assert_array_equal(a.people.positions, b.people.positions)
+    assert not np.array_equal(a.people.positions, c.people.positions)
+    assert a.is_free(a.people.positions, margin=0.35 - a.robot_radius).all()
+    d = np.hypot(*(a.people.positions - a.start[:2]).T)
+    assert a.flows or d.min() >= 1.0
+
+
+def test_lobby_has_standing_related_pairs():
+    s = lobby(rng=0, n_groups=3, n_singles=2)
+    assert s.relations.shape == (3, 2) and len(s.people) == 8 and not s.moving
+    pairs = s.people.positions[s.relations]
+    gaps = np.hypot(*(pairs[:, 0] - pairs[:, 1]).T)
+    assert ((gaps >= 0.9) & (gaps <= 1.3)).all()
+    np.testing.assert_array_equal(s.people.speeds[s.relations.ravel()], 0.0)
+    assert s.feature_names == ("relation", "social", "goal_deviation", "time")
+
+
+def test_corridor_flow_and_merge_features():
+    s = corridor(rng=0)
+    assert s.moving and len(s.flows) == 1 and len(s.flows[0].members) == len(s.people)
+    # the flow keeps going: after 20 s everybody is still in (or within 0.5 m of) the lane,
+    # recycled into x in [0, 10], and walking at about the flow speed in +x
+    later = s.at_time(20.0)
+    pos = later.people.positions
+    assert (pos[:, 0] >= 0).all() and (pos[:, 0] <= 10).all()
+    assert (pos[:, 1] >= 2.5).all() and (pos[:, 1] <= 5.5).all()
+    assert np.median(later.people.velocities[:, 0]) == pytest.approx(1.2, abs=0.2)
+    # walking with the flow in the lane costs no flow heading; against it, 2 per second
+    with_flow = np.column_stack([np.linspace(1, 9, 41), np.full(41, 3.75), np.zeros(41)])
+    against = with_flow.copy()
+    against[:, 2] = np.pi
+    k = s.feature_names.index("flow_heading")
+    assert s.path_features(with_flow, 0.1)[k] == pytest.approx(0.0, abs=1e-12)
+    assert s.path_features(against, 0.1)[k] == pytest.approx(8.0)
+
+
+def test_airport_mixes_groups_and_flow():
+    s = airport(rng=2)
+    assert s.feature_names == FEATURE_NAMES
+    assert s.relations.shape[0] == 2 and len(s.flows[0].members) == 8
+    assert s.flows[0].region.contains(s.goal[None])[0]
+
+
+def test_polite_robot_pays_less_than_rude_through_a_group():
+    # crossing between a pair versus going around it, scored by polite and rude weights
+    s = lobby(rng=0, n_groups=1, n_singles=0)
+    a, b = s.people.positions[s.relations[0]]
+    mid = (a + b) / 2
+    normal = np.array([-(b - a)[1], (b - a)[0]]) / np.hypot(*(b - a))
+    through = np.linspace(mid - 2 * normal, mid + 2 * normal, 41)
+    around = np.linspace(mid - 2 * normal, mid + 2 * normal, 41)
+    around += np.outer(np.sin(np.linspace(0, np.pi, 41)), 2.5 * (b - a) / np.hypot(*(b - a)))
+    heading = np.arctan2(normal[1], normal[0])
+    paths = np.stack([np.column_stack([p, np.full(41, heading)]) for p in (through, around)])
+    phi = s.paths_features(paths, 0.1)
+    polite = phi @ reference_weights("polite", feature_names=s.feature_names)
+    rude = phi @ reference_weights("rude", feature_names=s.feature_names)
+    r = s.feature_names.index("relation")
+    assert phi[0, r] > 0.5 and phi[1, r] < 0.05 * phi[0, r]
+    assert polite[1] > polite[0]  # polite prefers going around
+    # rude weighs neither people term: the two paths differ for it by goal deviation only
+    assert polite[1] - polite[0] > 10 * abs(rude[1] - rude[0])
+
+
+def test_reference_weights_are_negated_costs():
+    np.testing.assert_allclose(reference_weights("polite"), [-2.0, -1.35, -0.002])
+    np.testing.assert_allclose(reference_weights("merge"), [-0.0001, -12.75, -0.0023])
+    w = reference_weights("sociable", feature_names=FEATURE_NAMES)
+    np.testing.assert_allclose(w, [-1.0, -0.25, -0.5, 0, 0, 0, 0])
+    with pytest.raises(ParameterError, match="behaviour"):
+        reference_weights("shy")
+    with pytest.raises(ParameterError, match="lacks"):
+        reference_weights("polite", feature_names=("social", "time"))
+    with pytest.raises(ParameterError, match="bogus"):
+        reference_weights("rude", feature_names=("bogus",))
