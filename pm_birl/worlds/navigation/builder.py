@@ -24,7 +24,11 @@ sizes and times.
    connect them. A vertex to expand is, with probability ``best_policy_probability``, one
    on the current best policy's path from the start (exploitation); otherwise one whose
    local value variance (over the vertices within ``connection_radius``) exceeds
-   ``exploration_threshold``, or any vertex if none does (exploration).
+   ``exploration_threshold``, or any vertex if none does (exploration). While no chain of
+   controllers joins the start to the goal, the vertex to expand is drawn, with
+   probability 1/3 each, uniformly from the start's tree (the vertices it reaches),
+   uniformly from the goal's tree (the vertices that reach it, the goal included), or as
+   one of the two closest vertices of the two trees: a bidirectional RRT's growth.
 4. **Result**: vertices that cannot reach the goal are removed; if the start is one of
    them, :class:`~pm_birl.errors.WorldError` ("goal unreachable").
 """
@@ -375,11 +379,18 @@ class NavigationGraph:
         from matplotlib.collections import LineCollection
         from matplotlib.patches import Circle, Rectangle
 
+        from pm_birl.worlds.navigation.plotting import plot_scene
+        from pm_birl.worlds.navigation.scene import Scene
+
         width, height = (float(v) for v in self.scene.area)
-        ax.add_patch(Rectangle((0, 0), width, height, fill=False, color="k", lw=1))
-        draw = getattr(self.scene, "plot", None)
-        if callable(draw):
-            draw(ax=ax)
+        if isinstance(self.scene, Scene):
+            plot_scene(self.scene, ax=ax, personal_space=False)
+        else:
+            ax.add_patch(Rectangle((0, 0), width, height, fill=False, color="k", lw=1))
+            goal = self._poses[self.goal_vertex]
+            ax.add_patch(
+                Circle(goal[:2], float(self.scene.goal_radius), color="C2", alpha=0.4, zorder=2)
+            )
         segs = [traj[:, :2] for traj in self._trajectories.values()]
         ax.add_collection(LineCollection(segs, colors="0.6", linewidths=0.4, zorder=1))
         P = self._poses
@@ -389,10 +400,6 @@ class NavigationGraph:
             angles="xy", scale_units="xy", scale=4.0, width=0.004, color="C0", zorder=2,
         )  # fmt: skip
         ax.plot(P[live, 0], P[live, 1], ".", color="C0", ms=3, zorder=2)
-        goal = P[self.goal_vertex]
-        ax.add_patch(
-            Circle(goal[:2], float(self.scene.goal_radius), color="C2", alpha=0.4, zorder=2)
-        )
         st = P[self.start_vertex]
         ax.plot(st[0], st[1], "s", color="C3", ms=7, zorder=3, label="start")
         if policy is not None:
@@ -513,7 +520,7 @@ class _Builder:
         return self.rng.uniform(-np.pi, np.pi, size=xy.shape[0])
 
     def _free(self, xy: np.ndarray) -> np.ndarray:
-        return np.asarray(self.scene.is_free(xy, margin=self.scene.robot_radius), dtype=bool)
+        return np.asarray(self.scene.is_free(xy), dtype=bool)
 
     def accept(self, xy: np.ndarray, limit: int) -> np.ndarray:
         """Free positions of ``xy`` at least ``min_separation`` from all vertices, in order."""
@@ -609,13 +616,12 @@ class _Builder:
         vertices of the best policy's path from the start (empty if the start is not kept).
         """
         out = self.selected()
-        G = nx.DiGraph()
-        for u, lst in out.items():
-            for v, _ in lst:
-                G.add_edge(u, v)
+        G = self.reach_graph(out)
         if self.goal not in G:
             return None
         kept = sorted(nx.ancestors(G, self.goal) | {self.goal})
+        if len(kept) == 1:  # nothing reaches the goal yet
+            return None
         index = {v: i for i, v in enumerate(kept)}
         S, g = len(kept), index[self.goal]
         w = self.p["weights"]
@@ -661,11 +667,33 @@ class _Builder:
                 s = int(targets[s, int(res.policy[s])])
         return kept, world, res.V, best
 
+    def reach_graph(self, out=None) -> nx.DiGraph:
+        """Vertices joined by the selected controllers (networkx, vertices are ids)."""
+        G = nx.DiGraph()
+        G.add_nodes_from(range(len(self.poses)))
+        for u, lst in (self.selected() if out is None else out).items():
+            for v, _ in lst:
+                G.add_edge(u, v)
+        return G
+
     def expand_choice(self, state) -> int:
         """One vertex to sample around (see the module docstring)."""
         live = [v for v in range(len(self.poses)) if v != self.goal]
-        if state is None:
-            return int(self.rng.choice(live))
+        if state is None or 0 not in state[0]:
+            # not connected yet: grow the start's and the goal's trees (as a bidirectional
+            # RRT does), never isolated vertices
+            G = self.reach_graph()
+            fwd = sorted(nx.descendants(G, 0) | {0})
+            back = sorted(nx.ancestors(G, self.goal) | {self.goal})
+            u = self.rng.random()
+            if u < 1 / 3:
+                return int(self.rng.choice(fwd))
+            if u < 2 / 3:
+                return int(self.rng.choice(back))
+            a, b = self.poses[fwd, :2], self.poses[back, :2]
+            gap = np.hypot(*(a[:, None, :] - b[None, :, :]).transpose(2, 0, 1))
+            i, j = np.unravel_index(int(np.argmin(gap)), gap.shape)
+            return int(fwd[i] if self.rng.random() < 0.5 else back[j])
         kept, _world, V, best = state
         if best and self.rng.random() < self.p["best_policy_probability"]:
             return int(self.rng.choice(best))
@@ -713,8 +741,9 @@ def build_navigation_graph(
     Parameters
     ----------
     scene : Scene
-        Needs ``area``, ``start`` (3,), ``goal`` (2,), ``goal_radius``, ``robot_radius``,
-        ``feature_names``, ``is_free(xy, *, margin)``, ``sample_free(n, *, rng)`` and
+        A :class:`pm_birl.worlds.navigation.Scene`, or anything with ``area``, ``start``
+        (3,), ``goal`` (2,), ``goal_radius``, ``feature_names``, ``is_free(xy)`` (which
+        keeps the robot's radius clear of obstacles), ``sample_free(n, *, rng)`` and
         ``path_features(path, dt)``.
     rng : Generator or int
         The only source of randomness (sampling, headings, noisy rollouts, choices); the
@@ -844,8 +873,8 @@ def build_navigation_graph(
                 t = int(np.flatnonzero(~free)[0])
                 raise DemonstrationError(
                     f"`demonstrations`[{i}] passes through {poses[t, :2].tolist()}, which is "
-                    f"not free in the scene (margin robot_radius = {scene.robot_radius}); "
-                    "expected a collision-free path"
+                    "not free in the scene (`scene.is_free` is False there); expected a "
+                    "collision-free path"
                 )
             room = max_vertices - len(b.poses)
             xy = poses[:, :2]
