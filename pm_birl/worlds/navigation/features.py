@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from pm_birl._validation import check_positive
@@ -54,6 +55,8 @@ __all__ = [
     "flow_heading",
     "goal_distance",
     "compute_rates",
+    "compute_rates_numpy",
+    "trapezoid",
 ]
 
 #: Every feature a scene can report, in this canonical order.
@@ -66,6 +69,8 @@ FEATURE_NAMES: tuple[str, ...] = (
     "goal_distance",
     "time",
 )
+
+_CODES = {name: i for i, name in enumerate(FEATURE_NAMES)}
 
 #: Units of each feature's rate (the path feature is this times seconds).
 FEATURE_UNITS: dict[str, str] = {
@@ -255,6 +260,116 @@ def goal_distance(xy: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return np.hypot(goal[0] - xy[..., 0], goal[1] - xy[..., 1])
 
 
+@numba.njit(cache=True, nogil=True)
+def _rates_kernel(
+    poses, codes, goal, pos, head, speed, rel, regions, dirs, sf, ss, sr, k, rsig, drad
+):  # pragma: no cover - compiled
+    n_b, n_t = poses.shape[0], poses.shape[1]
+    n_f = codes.shape[0]
+    n_p = pos.shape[1]
+    n_r = rel.shape[0]
+    n_fl = regions.shape[0]
+    per_instant = pos.shape[0] > 1
+    out = np.zeros((n_b, n_t, n_f))
+    inv_ss2 = 1.0 / (ss * ss)
+    inv_sr2 = 1.0 / (sr * sr)
+    inv_rsig2 = 1.0 / (2.0 * rsig * rsig)
+    drad2 = drad * drad
+    cos_h = np.cos(head)
+    sin_h = np.sin(head)
+    front = sf * (1.0 + k * speed)
+    inv_f2 = 1.0 / (front * front)
+    for t in range(n_t):
+        q = t if per_instant else 0
+        for b in range(n_b):
+            x = poses[b, t, 0]
+            y = poses[b, t, 1]
+            th = poses[b, t, 2]
+            for f in range(n_f):
+                c = codes[f]
+                val = 0.0
+                if c == 0:  # relation
+                    for r in range(n_r):
+                        ax = pos[q, rel[r, 0], 0]
+                        ay = pos[q, rel[r, 0], 1]
+                        ex = pos[q, rel[r, 1], 0] - ax
+                        ey = pos[q, rel[r, 1], 1] - ay
+                        l2 = ex * ex + ey * ey
+                        if l2 <= 1e-12:
+                            continue
+                        rx = x - ax
+                        ry = y - ay
+                        sp = (rx * ex + ry * ey) / l2
+                        if sp <= 0.0 or sp >= 1.0:
+                            continue
+                        cr = rx * ey - ry * ex
+                        v = 4.0 * sp * (1.0 - sp) * np.exp(-(cr * cr / l2) * inv_rsig2)
+                        if v > val:
+                            val = v
+                elif c == 1:  # social
+                    if n_p > 0:
+                        best = np.inf
+                        for i in range(n_p):
+                            dx = x - pos[q, i, 0]
+                            dy = y - pos[q, i, 1]
+                            ch = cos_h[q, i]
+                            sh = sin_h[q, i]
+                            u = dx * ch + dy * sh
+                            w = -dx * sh + dy * ch
+                            if u >= 0.0:
+                                qq = 0.5 * (u * u * inv_f2[q, i] + w * w * inv_ss2)
+                            else:
+                                qq = 0.5 * (u * u * inv_sr2 + w * w * inv_ss2)
+                            if qq < best:
+                                best = qq
+                        val = np.exp(-best)
+                elif c == 2:  # goal deviation
+                    dx = goal[0] - x
+                    dy = goal[1] - y
+                    if dx * dx + dy * dy > 1e-18:
+                        diff = th - np.arctan2(dy, dx)
+                        val = abs(np.arctan2(np.sin(diff), np.cos(diff)))
+                elif c == 3:  # density
+                    cnt = 0
+                    for i in range(n_p):
+                        dx = x - pos[q, i, 0]
+                        dy = y - pos[q, i, 1]
+                        if dx * dx + dy * dy <= drad2:
+                            cnt += 1
+                    val = float(cnt)
+                elif c == 4:  # flow heading
+                    ct = np.cos(th)
+                    st = np.sin(th)
+                    for g in range(n_fl):
+                        if (
+                            regions[g, 0] <= x <= regions[g, 2]
+                            and regions[g, 1] <= y <= regions[g, 3]
+                        ):
+                            val += 1.0 - (ct * dirs[g, 0] + st * dirs[g, 1])
+                elif c == 5:  # goal distance
+                    val = np.hypot(goal[0] - x, goal[1] - y)
+                else:  # time
+                    val = 1.0
+                out[b, t, f] = val
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def trapezoid(rates, dt):  # pragma: no cover - compiled
+    """``dt * (sum_t r_t - (r_0 + r_{T-1}) / 2)`` of ``rates`` (B, T, F) -> (B, F)."""
+    n_b, n_t, n_f = rates.shape
+    out = np.zeros((n_b, n_f))
+    if n_t < 2:
+        return out
+    for b in range(n_b):
+        for f in range(n_f):
+            acc = 0.5 * (rates[b, 0, f] + rates[b, n_t - 1, f])
+            for t in range(1, n_t - 1):
+                acc += rates[b, t, f]
+            out[b, f] = dt * acc
+    return out
+
+
 def compute_rates(
     poses: np.ndarray,
     *,
@@ -268,7 +383,66 @@ def compute_rates(
     flow_directions: np.ndarray,
     params: FeatureParameters,
 ) -> np.ndarray:
-    """Feature rates of robot poses against people that may move with time.
+    """Feature rates of robot poses against people that may move with time (numba).
+
+    One compiled pass over poses, people and features; :func:`compute_rates_numpy` is
+    the NumPy reference it is tested against.
+
+    Parameters
+    ----------
+    poses : ndarray, shape (B, T, 3)
+        Robot poses ``(x, y, theta)``; instant ``t`` sees the people of row ``t`` of
+        ``positions`` (or the single snapshot if it has one row).
+    names : tuple of str
+        Which features, in which order (a subset of :data:`FEATURE_NAMES`).
+    goal : ndarray, shape (2,)
+    positions : ndarray, shape (T, P, 2) or (1, P, 2)
+    headings, speeds : ndarray, shape (T, P) or (1, P)
+    relations : ndarray of int, shape (R, 2)
+    flow_regions : ndarray, shape (Fl, 4)
+    flow_directions : ndarray, shape (Fl, 2)
+    params : FeatureParameters
+
+    Returns
+    -------
+    ndarray, shape (B, T, F)
+        ``F = len(names)``, columns in the order of ``names``.
+    """
+    codes = np.array([_CODES[n] for n in names], dtype=np.int64)
+    f8 = np.float64
+    return _rates_kernel(
+        np.ascontiguousarray(poses, dtype=f8),
+        codes,
+        np.ascontiguousarray(goal, dtype=f8),
+        np.ascontiguousarray(positions, dtype=f8),
+        np.ascontiguousarray(headings, dtype=f8),
+        np.ascontiguousarray(speeds, dtype=f8),
+        np.ascontiguousarray(relations, dtype=np.int64),
+        np.ascontiguousarray(flow_regions, dtype=f8),
+        np.ascontiguousarray(flow_directions, dtype=f8),
+        params.sigma_front,
+        params.sigma_side,
+        params.sigma_rear,
+        params.speed_scaling,
+        params.relation_sigma,
+        params.density_radius,
+    )
+
+
+def compute_rates_numpy(
+    poses: np.ndarray,
+    *,
+    names: tuple[str, ...],
+    goal: np.ndarray,
+    positions: np.ndarray,
+    headings: np.ndarray,
+    speeds: np.ndarray,
+    relations: np.ndarray,
+    flow_regions: np.ndarray,
+    flow_directions: np.ndarray,
+    params: FeatureParameters,
+) -> np.ndarray:
+    """NumPy reference of :func:`compute_rates`: the same rates, one feature at a time.
 
     Parameters
     ----------

@@ -32,7 +32,12 @@ import numpy as np
 from pm_birl._validation import as_finite_float_array
 from pm_birl.errors import WorldError
 from pm_birl.worlds.navigation.crowd import SocialForceModel, crowd_trajectory
-from pm_birl.worlds.navigation.features import FEATURE_NAMES, FeatureParameters, compute_rates
+from pm_birl.worlds.navigation.features import (
+    FEATURE_NAMES,
+    FeatureParameters,
+    compute_rates,
+    trapezoid,
+)
 
 __all__ = ["Circle", "Rectangle", "People", "Flow", "Scene"]
 
@@ -648,12 +653,22 @@ class Scene:
         )
 
     # --------------------------------------------------------------- features
-    def _rates(self, poses: np.ndarray, offsets: np.ndarray | None) -> np.ndarray:
+    def _rates(self, poses: np.ndarray, offsets: tuple[float, float, int] | None) -> np.ndarray:
+        """Rates of poses (B, T, 3); ``offsets = (first, dt, T)`` for a moving crowd."""
         if offsets is None:
             pos, head, speed = self._people_at(np.zeros(1))
             pos, head, speed = pos[:1], head[:1], speed[:1]
         else:
-            pos, head, speed = self._people_at(offsets)
+            key = ("at", *offsets)
+            hit = self._cache.get(key)
+            if hit is None:
+                first, h, n_t = offsets
+                hit = self._people_at(first + h * np.arange(n_t))
+                if len(self._cache) > 256:  # keep the grid, drop old instants
+                    for old in [k for k in self._cache if k != "grid"]:
+                        self._cache.pop(old, None)
+                self._cache[key] = hit
+            pos, head, speed = hit
         return compute_rates(
             poses,
             names=self.feature_names,
@@ -682,7 +697,7 @@ class Scene:
             :mod:`pm_birl.worlds.navigation.features`).
         """
         arr = _check_poses("poses", poses, ndim=2)
-        return self._rates(arr, None)
+        return self._rates(arr[None], None)[0]
 
     def path_features(self, path: np.ndarray, dt: float, *, t0: float | None = None) -> np.ndarray:
         """Features of a path: the rates integrated over time by the trapezoid rule.
@@ -735,10 +750,9 @@ class Scene:
         if start < self.time:
             raise WorldError(f"`t0` = {t0} is before the scene's clock time = {self.time}")
         n_t = arr.shape[1]
-        offsets = (start - self.time) + h * np.arange(n_t)
+        offsets = (start - self.time, h, n_t)
         rates = self._rates(arr, offsets if self.moving else None)
-        total = rates.sum(axis=-2) - 0.5 * (rates[:, 0] + rates[:, -1])
-        return h * total
+        return trapezoid(rates, h)
 
 
 def _check_poses(name: str, value, *, ndim: int) -> np.ndarray:

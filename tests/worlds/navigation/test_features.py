@@ -5,13 +5,17 @@ import pytest
 
 from pm_birl.errors import WorldError
 from pm_birl.worlds.navigation.features import (
+    FEATURE_NAMES,
     FeatureParameters,
+    compute_rates,
+    compute_rates_numpy,
     crowd_density,
     flow_heading,
     goal_deviation,
     goal_distance,
     relation_disturbance,
     social_disturbance,
+    trapezoid,
 )
 
 P = FeatureParameters()
@@ -74,3 +78,33 @@ def test_feature_parameters_are_validated():
         FeatureParameters(speed_scaling=-1.0)
     with pytest.raises(WorldError, match="density_radius"):
         FeatureParameters(density_radius=float("nan"))
+
+
+@pytest.mark.parametrize("per_instant", [False, True])
+def test_numba_kernel_matches_numpy_reference(per_instant):
+    rng = np.random.default_rng(11)
+    n_b, n_t, n_p = 3, 17, 9
+    poses = np.concatenate(
+        [rng.uniform(0, 10, (n_b, n_t, 2)), rng.uniform(-np.pi, np.pi, (n_b, n_t, 1))], -1
+    )
+    n_q = n_t if per_instant else 1
+    kw = dict(
+        names=FEATURE_NAMES,
+        goal=np.array([8.0, 2.0]),
+        positions=rng.uniform(0, 10, (n_q, n_p, 2)),
+        headings=rng.uniform(-np.pi, np.pi, (n_q, n_p)),
+        speeds=rng.uniform(0, 1.5, (n_q, n_p)),
+        relations=np.array([[0, 1], [2, 3], [4, 8]]),
+        flow_regions=np.array([[0.0, 0.0, 10.0, 4.0], [2.0, 3.0, 6.0, 9.0]]),
+        flow_directions=np.array([[1.0, 0.0], [0.0, -1.0]]),
+        params=FeatureParameters(speed_scaling=0.7),
+    )
+    fast = compute_rates(poses, **kw)
+    slow = compute_rates_numpy(poses, **kw)
+    assert fast.shape == (n_b, n_t, len(FEATURE_NAMES))
+    np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=1e-12)
+    assert (fast[..., FEATURE_NAMES.index("relation")] > 0).any()
+    sub = compute_rates(poses, **{**kw, "names": ("time", "social")})
+    np.testing.assert_allclose(sub[..., 1], slow[..., 1], rtol=1e-12, atol=1e-12)
+    integ = trapezoid(fast, 0.2)
+    np.testing.assert_allclose(integ, 0.2 * np.trapezoid(fast, axis=1), rtol=1e-12)
