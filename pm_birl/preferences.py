@@ -289,7 +289,10 @@ class Preferences:
                 f"{shape} and features {list(mdp.feature_names)}"
             )
         ids = np.arange(self.n_trajectories)
-        _check_trajectories(mdp, list(self._trajectories), ids)
+        try:
+            _check_trajectories(mdp, list(self._trajectories), ids)
+        except DemonstrationError as exc:
+            raise DemonstrationError(f"`preferences` do not fit this world: {exc}") from exc
         gamma = 1.0 if self._discount is None else self._discount
         again = _feature_counts(mdp, list(self._trajectories), gamma)
         if not np.array_equal(again, self._counts):
