@@ -10,10 +10,13 @@ reward, so they are unaffected by what the likelihood cannot identify (the scale
 * :func:`expected_value_difference` (EVD) and :func:`normalized_evd`;
 * :func:`policy_accuracy`, the fraction of states where the estimated policy acts optimally;
 * :func:`centred_cosine` (:func:`cosine_similarity`), a weight-level comparison;
-* :func:`posterior_metrics`, all of them at the posterior mean of ``w``.
+* :func:`posterior_metrics`, all of them at the posterior mean of ``w``;
+* :func:`policy_return_var`, the posterior mean and value-at-risk of a policy's return.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import xarray as xr
@@ -30,6 +33,8 @@ __all__ = [
     "centred_cosine",
     "cosine_similarity",
     "posterior_metrics",
+    "PolicyRisk",
+    "policy_return_var",
 ]
 
 #: Relative tolerance of the value comparisons: two values ``x <= y`` closer than
@@ -386,3 +391,145 @@ def posterior_metrics(
         "policy_accuracy": policy_accuracy(mdp, w_true, w_hat),
         "cosine": centred_cosine(w_true, w_hat),
     }
+
+
+# --- risk of a policy under the posterior (B-REX) ---------------------------------------
+@dataclass(frozen=True)
+class PolicyRisk:
+    """Posterior return of a policy, from :func:`policy_return_var`.
+
+    Attributes
+    ----------
+    mean : float
+        Posterior mean of the return, ``mean_d G_d``.
+    value_at_risk : float
+        The ``alpha``-value-at-risk: the ``alpha``-quantile of the returns ``G_d``
+        (``numpy.quantile``, linear interpolation). With ``alpha = 0.05`` the policy
+        returns at least this much under 95% of the posterior.
+    alpha : float
+    conditional_value_at_risk : float
+        Mean of the returns at or below ``value_at_risk`` (the expected shortfall).
+    feature_counts : ndarray, shape (K,)
+        The policy's expected discounted feature counts ``mu``, averaged over the start
+        states.
+    returns : ndarray, shape (n_draws,)
+        ``G_d = w_d . mu`` for each posterior draw ``w_d`` (chains flattened, chain-major).
+    """
+
+    mean: float
+    value_at_risk: float
+    alpha: float
+    conditional_value_at_risk: float
+    feature_counts: np.ndarray
+    returns: np.ndarray
+
+
+def _weight_draws(draws_or_idata, n_features: int) -> np.ndarray:
+    """Posterior draws of ``w`` as ``(n_draws, K)``, from an array or a DataTree."""
+    if isinstance(draws_or_idata, xr.DataTree):
+        if "posterior" not in draws_or_idata.children:
+            raise ParameterError(
+                f"`w_draws_or_idata` has no 'posterior' group (groups: "
+                f"{sorted(draws_or_idata.children)})"
+            )
+        post = draws_or_idata["posterior"].to_dataset()
+        if "w" not in post.data_vars:
+            raise ParameterError(
+                "`w_draws_or_idata` has no posterior variable 'w' "
+                f"(variables: {sorted(map(str, post.data_vars))})"
+            )
+        da = post["w"]
+        other = [d for d in da.dims if d not in ("chain", "draw")]
+        if "chain" not in da.dims or "draw" not in da.dims or len(other) != 1:
+            raise ParameterError(
+                "posterior variable 'w' must have dims (chain, draw, feature), "
+                f"got dims {da.dims} with shape {da.shape}"
+            )
+        draws = da.transpose("chain", "draw", other[0]).values.reshape(-1, da.sizes[other[0]])
+        draws = as_finite_float_array("posterior['w']", draws, error=ParameterError)
+    elif isinstance(draws_or_idata, xr.Dataset | xr.DataArray):
+        raise ParameterError(
+            "`w_draws_or_idata` must be an ndarray of shape (n_draws, K) or an xarray.DataTree "
+            f"with a 'posterior' group, got {type(draws_or_idata).__name__}"
+        )
+    else:
+        draws = as_finite_float_array(
+            "w_draws_or_idata", draws_or_idata, ndim=2, error=ParameterError
+        )
+    if draws.shape[0] == 0:
+        raise ParameterError(f"`w_draws_or_idata` has no draws: shape {draws.shape}")
+    if draws.shape[1] != n_features:
+        raise ParameterError(
+            f"`w_draws_or_idata` must hold draws of shape (n_draws, {n_features}), one column "
+            f"per feature, got draws of shape {draws.shape}"
+        )
+    return draws
+
+
+def policy_return_var(
+    world, policy, w_draws_or_idata, *, alpha: float = 0.05, start_states=None
+) -> PolicyRisk:
+    """Posterior mean and ``alpha``-value-at-risk of a policy's return (B-REX's risk output).
+
+    The policy's expected discounted feature counts from the start states,
+
+    .. math:: \\mu = \\frac{1}{|S_0|} \\sum_{s \\in S_0}
+        \\mathbb{E}_\\pi\\Big[\\sum_t \\gamma^t \\phi(s_t, a_t) \\,\\Big|\\, s_0 = s\\Big],
+
+    are computed once (column ``k`` is the exact value ``V^pi`` of the reward
+    ``features[..., k]``, :func:`pm_birl.planning.policy_evaluation`); the return under
+    draw ``w_d`` is then ``G_d = w_d . mu``, so no planner runs per draw.
+
+    Parameters
+    ----------
+    world : world or CompiledMDP
+    policy : array_like
+        Deterministic, shape ``(S,)`` of action slots, or stochastic, shape ``(S, A)`` of
+        probabilities over the available actions.
+    w_draws_or_idata : ndarray of shape (n_draws, K), or xarray.DataTree
+        Posterior draws of ``w``, or a DataTree whose ``"posterior"`` group has ``w`` with
+        dims ``(chain, draw, feature)``. Compare policies under the same gauge as the
+        fit (with ``normalize="unit"``, the returns are those of unit-norm rewards).
+    alpha : float, default 0.05
+        Quantile level in ``(0, 1)``.
+    start_states : array_like of int, optional
+        States ``S_0``; ``mdp.start_states`` by default.
+
+    Returns
+    -------
+    PolicyRisk
+        ``mean``, ``value_at_risk``, ``alpha``, ``conditional_value_at_risk``,
+        ``feature_counts`` (K,) and ``returns`` (n_draws,).
+
+    Raises
+    ------
+    ParameterError
+        For draws of the wrong shape or non-finite, a missing posterior group or variable,
+        ``alpha`` outside ``(0, 1)`` or bad ``start_states``.
+    WorldError
+        For a malformed policy (see :func:`pm_birl.planning.policy_evaluation`).
+    """
+    mdp = planning.as_mdp(world)
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, float, np.floating)):
+        raise ParameterError(f"`alpha` must be a number in (0, 1), got {alpha!r}")
+    if not 0.0 < float(alpha) < 1.0:
+        raise ParameterError(f"`alpha` must be a number in (0, 1), got {alpha!r}")
+    alpha = float(alpha)
+    starts = _start_states(mdp, start_states)
+    draws = _weight_draws(w_draws_or_idata, mdp.n_features)
+    eye = np.eye(mdp.n_features)
+    mu_s = np.stack([planning.policy_evaluation(mdp, policy, e) for e in eye], axis=1)  # (S, K)
+    mu = mu_s[starts].mean(axis=0)
+    returns = draws @ mu
+    var = float(np.quantile(returns, alpha))
+    cvar = float(returns[returns <= var].mean()) if (returns <= var).any() else var
+    mu.setflags(write=False)
+    returns.setflags(write=False)
+    return PolicyRisk(
+        mean=float(returns.mean()),
+        value_at_risk=var,
+        alpha=alpha,
+        conditional_value_at_risk=cvar,
+        feature_counts=mu,
+        returns=returns,
+    )

@@ -369,4 +369,113 @@ def test_public_api():
         "centred_cosine",
         "cosine_similarity",
         "posterior_metrics",
+        "PolicyRisk",
+        "policy_return_var",
     }
+
+
+# --- policy_return_var (B-REX risk) ---------------------------------------------------
+def _dense_feature_counts(mdp: CompiledMDP, probs: np.ndarray) -> np.ndarray:
+    """``(I - gamma P_pi)^-1 phi_pi``, shape (S, K), by dense NumPy solves."""
+    S = mdp.n_states
+    P = np.einsum("sa,sat->st", probs, dense_transitions(mdp))
+    phi = np.einsum("sa,sak->sk", probs, np.where(mdp.action_mask[..., None], mdp.features, 0))
+    P[mdp.terminal] = 0.0
+    phi[mdp.terminal] = 0.0
+    return np.linalg.solve(np.eye(S) - mdp.discount * P, phi)
+
+
+def _stochastic(mdp: CompiledMDP, seed: int) -> np.ndarray:
+    x = np.random.default_rng(seed).random((mdp.n_states, mdp.n_actions))
+    x = np.where(mdp.action_mask, x, 0.0)
+    n = x.sum(axis=1, keepdims=True)
+    return np.divide(x, n, out=np.zeros_like(x), where=n > 0)
+
+
+def test_policy_return_var_matches_a_dense_reference(world, w_true):
+    S, A, K = world.n_states, world.n_actions, world.n_features
+    draws = w_true + np.random.default_rng(2).normal(scale=0.7, size=(500, K))
+    pi = _dense_policy(world, w_true)
+    det = np.zeros((S, A))
+    det[np.arange(S), pi] = 1.0
+    for policy, probs in ((pi, det), (_stochastic(world, 3), None)):
+        probs = policy if probs is None else probs
+        mu = _dense_feature_counts(world, probs)[world.start_states].mean(axis=0)
+        risk = metrics.policy_return_var(world, policy, draws, alpha=0.1)
+        assert isinstance(risk, metrics.PolicyRisk)
+        np.testing.assert_allclose(risk.feature_counts, mu, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(risk.returns, draws @ mu, rtol=1e-9, atol=1e-12)
+        assert risk.mean == pytest.approx(float(np.mean(draws @ mu)), rel=1e-9)
+        assert risk.value_at_risk == pytest.approx(float(np.quantile(draws @ mu, 0.1)), rel=1e-9)
+        tail = (draws @ mu)[draws @ mu <= risk.value_at_risk]
+        assert risk.conditional_value_at_risk == pytest.approx(tail.mean(), rel=1e-9)
+        assert risk.conditional_value_at_risk <= risk.value_at_risk <= risk.mean
+        assert risk.alpha == 0.1 and risk.returns.shape == (500,)
+    # the mean return of the optimal policy under the mean draw is the mean of V*
+    risk = metrics.policy_return_var(world, pi, np.tile(w_true, (3, 1)))
+    v = _dense_value(world, pi, w_true)[world.start_states].mean()
+    assert risk.mean == pytest.approx(v, rel=1e-9) and risk.value_at_risk == pytest.approx(v)
+
+
+def test_policy_return_var_ranks_the_optimal_policy_above_a_random_one(world, w_true):
+    draws = w_true + np.random.default_rng(4).normal(scale=0.05, size=(200, world.n_features))
+    best = metrics.policy_return_var(world, _dense_policy(world, w_true), draws)
+    rand = metrics.policy_return_var(world, _stochastic(world, 5), draws)
+    assert best.mean > rand.mean and best.value_at_risk > rand.value_at_risk
+
+
+def test_policy_return_var_from_a_datatree_and_start_states(world, w_true):
+    K = world.n_features
+    x = w_true + np.random.default_rng(6).normal(scale=0.5, size=(2, 50, K))
+    post = xr.Dataset(
+        {"w": (("chain", "draw", "feature"), x)}, coords={"feature": list(world.feature_names)}
+    )
+    pi = _dense_policy(world, w_true)
+    from_tree = metrics.policy_return_var(
+        world, pi, xr.DataTree.from_dict({"posterior": post.transpose("feature", "chain", "draw")})
+    )
+    from_array = metrics.policy_return_var(world, pi, x.reshape(-1, K))
+    np.testing.assert_allclose(from_tree.returns, from_array.returns, rtol=1e-14)
+    assert from_tree.value_at_risk == from_array.value_at_risk
+    live = np.flatnonzero(~world.terminal)[:2]
+    one = metrics.policy_return_var(world, pi, x.reshape(-1, K), start_states=live)
+    mu = _dense_feature_counts(world, np.eye(world.n_actions)[pi])[live].mean(axis=0)
+    np.testing.assert_allclose(one.feature_counts, mu, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("draws", "kwargs", "error", "match"),
+    [
+        ("ok", dict(alpha=0.0), ParameterError, r"`alpha` must be a number in \(0, 1\)"),
+        ("ok", dict(alpha=1.0), ParameterError, "`alpha`"),
+        ("ok", dict(alpha=np.nan), ParameterError, "`alpha`"),
+        ("ok", dict(alpha=True), ParameterError, "`alpha`"),
+        ("ok", dict(alpha="0.05"), ParameterError, "`alpha`"),
+        ("ok", dict(start_states=[]), ParameterError, "at least one state"),
+        ("ok", dict(start_states=[99]), ParameterError, r"`start_states`\[0\] = 99"),
+        (np.zeros((0, 4)), {}, ParameterError, "no draws"),
+        (np.zeros((5, 3)), {}, ParameterError, r"shape \(n_draws, 4\)"),
+        (np.zeros(4), {}, ParameterError, "2-D"),
+        (np.full((2, 4), np.nan), {}, ParameterError, "finite"),
+        ("no-posterior", {}, ParameterError, "no 'posterior' group"),
+        ("no-w", {}, ParameterError, "no posterior variable 'w'"),
+        ("dataset", {}, ParameterError, "DataTree"),
+        ("bad-policy", {}, WorldError, "policy"),
+    ],
+)
+def test_policy_return_var_refuses_bad_input(draws, kwargs, error, match):
+    world = random_mdp(**WORLDS["plain"])
+    pi = _dense_policy(world, np.ones(4))
+    post = xr.Dataset({"theta": (("chain", "draw", "feature"), np.zeros((1, 3, 4)))})
+    if isinstance(draws, str):
+        draws = {
+            "ok": np.zeros((3, 4)),
+            "no-posterior": xr.DataTree.from_dict({"prior": post}),
+            "no-w": xr.DataTree.from_dict({"posterior": post}),
+            "dataset": post,
+            "bad-policy": np.zeros((3, 4)),
+        }[draws]
+        if match == "policy":
+            pi = np.full(world.n_states, world.n_actions)
+    with pytest.raises(error, match=match):
+        metrics.policy_return_var(world, pi, draws, **kwargs)
