@@ -664,10 +664,11 @@ class Scene:
             if hit is None:
                 first, h, n_t = offsets
                 hit = self._people_at(first + h * np.arange(n_t))
-                if len(self._cache) > 256:  # keep the grid, drop old instants
-                    for old in [k for k in self._cache if k != "grid"]:
-                        self._cache.pop(old, None)
-                self._cache[key] = hit
+                with self._lock:
+                    if len(self._cache) > 256:  # keep the grid, drop old instants
+                        for old in [k for k in self._cache if k != "grid"]:
+                            del self._cache[old]
+                    self._cache[key] = hit
             pos, head, speed = hit
         return compute_rates(
             poses,
