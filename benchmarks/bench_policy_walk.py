@@ -101,9 +101,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--delta", type=float, default=0.02)
     ap.add_argument("--iters", type=int, default=200_000, help="iterations for the us figure")
-    ap.add_argument("--draws", type=int, default=5000, help="PolicyWalk draws per chain")
-    ap.add_argument("--tune", type=int, default=500, help="PolicyWalk burn-in draws per chain")
-    ap.add_argument("--n-steps", type=int, default=10, help="iterations per recorded draw")
+    ap.add_argument("--draws", type=int, default=2000, help="PolicyWalk draws per chain")
+    ap.add_argument("--tune", type=int, default=200, help="PolicyWalk burn-in draws per chain")
+    ap.add_argument("--n-steps", type=int, default=50, help="iterations per recorded draw")
     args = ap.parse_args()
 
     _, demos, model = build()

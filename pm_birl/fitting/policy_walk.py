@@ -132,7 +132,7 @@ class PolicyWalk(BlockedStep):
         *,
         delta: float = 0.05,
         rmax: float | None = None,
-        n_steps: int = 10,
+        n_steps: int = 50,
         rng=None,
         model: pm.Model | None = None,
         initial_point: dict | None = None,

@@ -351,7 +351,7 @@ def test_posterior_matches_nuts(small):
         walk = pm.sample(
             4000,
             tune=200,
-            step=PolicyWalk(delta=0.02, n_steps=100),
+            step=PolicyWalk(delta=0.05, n_steps=100),
             chains=4,
             cores=1,
             random_seed=2,
