@@ -144,3 +144,19 @@ def test_bad_input_raises_named_errors():
         pol = uniform_policy(world)
         pol[0] /= 2
         sample_trajectories(world, pol, n_trajectories=1, horizon=2)
+
+
+@pytest.mark.slow
+def test_nuts_iterations_use_the_posterior_mean():
+    """About 90 s: each iteration compiles and samples (nutpie through fitting.fit)."""
+    world = pm_birl.GridWorld(size=4, n_features=3, slip=0.1)
+    expert = pm_birl.demonstrate(world, [1.0, -1.0, 0.3], n_trajectories=4, horizon=8, rng=0)
+    res = fit_trajectory_birl(
+        world, expert, iterations=2, method="nuts", random_seed=0, draws=100, tune=100,
+        chains=2, cores=1,
+    )  # fmt: skip
+    mean = res.idata["posterior"]["w"].mean(("chain", "draw")).values
+    np.testing.assert_allclose(res.w, mean)
+    assert "point_estimate" not in res.idata["posterior"].attrs
+    h = res.history
+    assert (h["log_likelihood"] > h["log_likelihood_before_fit"]).all()
