@@ -14,10 +14,20 @@ optional unless marked *required*; an absent key takes the
     demonstrated action), or ``n_trajectories`` and ``horizon`` (ints >= 1: rollouts of
     the expert); ``expert_beta`` (number > 0: a Boltzmann expert; absent: the optimal
     expert).
+    For the preference likelihood: ``rollout_betas`` (array of numbers > 0, the
+    rationalities of the ranked rollouts; ``[0.2, 1.0, 5.0, 50.0]``) and ``n_pairs``
+    (int >= 1; absent: every strictly ordered pair).
 ``[model]``
-    ``likelihood`` (*required*, ``"boltzmann"``), ``beta`` (number > 0, 5.0),
-    ``prior`` (``"normal"``, ``"laplace"`` or ``"uniform"``; ``"normal"``),
-    ``prior_scale`` (number > 0, 1.0).
+    ``likelihood`` (*required*, ``"boltzmann"``, ``"preference"`` or ``"trajectory"``),
+    ``beta`` (number > 0, 5.0), ``prior`` (``"normal"``, ``"laplace"`` or ``"uniform"``;
+    ``"normal"``), ``prior_scale`` (number > 0, 1.0), ``normalize`` (``"unit"``, the
+    preference likelihood's unit-norm gauge; absent: none).
+``[fit]``
+    ``method`` (``"nuts"``, ``"policy_walk"``, ``"map"``, ``"advi"`` or ``"avril"``;
+    absent: ``"nuts"``, or ``"map"`` for the trajectory likelihood), ``iterations``
+    (int >= 1, rounds of the trajectory likelihood's fit; 10) and ``options`` (an inline
+    table of the method's keywords, e.g. ``{delta = 0.05, rmax = 3.0}`` for PolicyWalk;
+    the method checks them).
 ``[truth]``
     ``weights`` (array of ``n_features`` numbers; absent: drawn from ``N(0, 1)`` with the
     seed).
@@ -55,7 +65,7 @@ from pathlib import Path
 from typing import Any
 
 from pm_birl.errors import ParameterError, PMBirlError
-from pm_birl.experiments import FIELDS, GridworldExperiment
+from pm_birl.experiments import FIELDS, LIKELIHOODS, GridworldExperiment
 
 __all__ = [
     "CardError",
@@ -69,8 +79,6 @@ __all__ = [
 
 #: Supported ``world.kind`` values.
 WORLD_KINDS = ("gridworld",)
-#: Supported ``model.likelihood`` values.
-LIKELIHOODS = ("boltzmann",)
 
 
 class CardError(PMBirlError):
@@ -99,8 +107,17 @@ _TABLES: dict[str, dict[str, str | None]] = {
         "n_trajectories": "n_trajectories",
         "horizon": "horizon",
         "expert_beta": "expert_beta",
+        "rollout_betas": "rollout_betas",
+        "n_pairs": "n_pairs",
     },
-    "model": {"likelihood": None, "beta": "beta", "prior": "prior", "prior_scale": "prior_scale"},
+    "model": {
+        "likelihood": "likelihood",
+        "beta": "beta",
+        "prior": "prior",
+        "prior_scale": "prior_scale",
+        "normalize": "normalize",
+    },
+    "fit": {"method": "method", "iterations": "iterations", "options": "fit_options"},
     "truth": {"weights": "w_true"},
     "sampler": {
         "draws": "draws",
@@ -114,6 +131,10 @@ _TABLES: dict[str, dict[str, str | None]] = {
     "output": {"png": None},
 }
 _REQUIRED = {("world", "kind"): WORLD_KINDS, ("model", "likelihood"): LIKELIHOODS}
+#: Settings that :func:`dump_card` leaves out at their defaults (they belong to one
+#: likelihood or method).
+_QUIET = ("method", "fit_options", "rollout_betas", "n_pairs", "normalize", "iterations")
+_DEFAULTS = {f: GridworldExperiment.__dataclass_fields__[f].default for f in _QUIET}
 
 
 @dataclass(frozen=True)
@@ -379,7 +400,7 @@ def dump_card(exp: GridworldExperiment, *, png: str | PathLike[str] | None = Non
     """
     if not isinstance(exp, GridworldExperiment):
         raise ParameterError(f"`exp` must be a GridworldExperiment, got {type(exp).__name__}")
-    fixed = {("world", "kind"): WORLD_KINDS[0], ("model", "likelihood"): LIKELIHOODS[0]}
+    fixed = {("world", "kind"): WORLD_KINDS[0]}
     lines: list[str] = []
     for name, keys in _TABLES.items():
         body = []
@@ -392,7 +413,12 @@ def dump_card(exp: GridworldExperiment, *, png: str | PathLike[str] | None = Non
                     value = os.fspath(png)
             else:
                 value = getattr(exp, field)
-            if value is not None:
+                if field in _QUIET and value == _DEFAULTS[field]:
+                    continue  # a setting of another likelihood or method, at its default
+            if field == "fit_options":
+                inner = ", ".join(f"{k} = {_toml_value(v)}" for k, v in value)
+                body.append(f"{key} = {{{inner}}}")
+            elif value is not None:
                 body.append(f"{key} = {_toml_value(value)}")
         if body:
             lines += [f"[{name}]", *body, ""]

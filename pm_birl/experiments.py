@@ -1,20 +1,22 @@
 """A standard BIRL experiment on a grid world, described by one frozen configuration.
 
 :class:`GridworldExperiment` holds every choice of the experiment: the world, the
-demonstrations, the model, the true reward and the sampler. :func:`run_experiment`
-builds the world, draws the demonstrations from the true reward, samples the
-Boltzmann-action posterior with :func:`pymc.sample` and returns an
-:class:`ExperimentResult` with the DataTree, the convergence :class:`~pm_birl.Diagnosis`
-and the recovery metrics of :func:`pm_birl.metrics.posterior_metrics`.
+demonstrations, the likelihood and model, the true reward, the fitting method and the
+sampler. :func:`run_experiment` builds the world, draws the demonstrations (or ranked
+preferences) from the true reward, fits the posterior -- NUTS, PolicyWalk, MAP, ADVI or
+AVRIL through :func:`pm_birl.fit`, or the iterative trajectory-sample fit -- and returns
+an :class:`ExperimentResult` with the DataTree, the convergence :class:`~pm_birl.Diagnosis`
+(MCMC methods) and the recovery metrics of :func:`pm_birl.metrics.posterior_metrics`, so
+that every method is scored the same way on the same world.
 
 Randomness
 ----------
 One seed, :attr:`GridworldExperiment.seed`, drives everything, and no global random state
 is used: it lays out the cell types (``GridWorld(seed=seed)``), it is the ``random_seed``
-of :func:`pymc.sample`, and ``numpy.random.SeedSequence(seed).spawn(2)`` gives the two
+of the fit, and ``numpy.random.SeedSequence(seed).spawn(2)`` gives the two
 independent streams of the random true weights (``w_true = None``) and of the
-demonstrations. Giving ``w_true`` explicitly therefore leaves the demonstrated states
-unchanged.
+demonstrations (or rollouts and pair sampling). Giving ``w_true`` explicitly therefore
+leaves the demonstrated states unchanged.
 """
 
 from __future__ import annotations
@@ -36,12 +38,23 @@ import xarray as xr
 from pm_birl.demonstrations import Demonstrations, demonstrate
 from pm_birl.diagnostics import Diagnosis, diagnose
 from pm_birl.errors import ParameterError
+from pm_birl.fitting.fit import METHODS, fit
+from pm_birl.fitting.trajectory import fit_trajectory_birl
 from pm_birl.likelihoods import boltzmann_model
+from pm_birl.likelihoods.preferences import preference_model
 from pm_birl.metrics import posterior_metrics
+from pm_birl.preferences import Preferences, rank_by_return, rollouts
 from pm_birl.priors import PRIORS
 from pm_birl.worlds import GridWorld
 
-__all__ = ["NUTS_SAMPLERS", "GridworldExperiment", "ExperimentResult", "run_experiment"]
+__all__ = [
+    "NUTS_SAMPLERS",
+    "LIKELIHOODS",
+    "METHODS",
+    "GridworldExperiment",
+    "ExperimentResult",
+    "run_experiment",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -57,6 +70,24 @@ NUTS_SAMPLERS = ("nutpie", "pymc", "numpyro", "blackjax")
 #: adaptation learns the correlation.
 MASS_MATRICES = ("diag", "low_rank", "draw_diag", "flow")
 
+#: The likelihoods an experiment can fit: the Boltzmann-action likelihood of original BIRL
+#: (:func:`pm_birl.boltzmann_model`), the Bradley--Terry preference likelihood of B-REX
+#: (:func:`pm_birl.preference_model`, from ranked rollouts) and the trajectory-sample
+#: likelihood (:func:`pm_birl.fit_trajectory_birl`).
+LIKELIHOODS = ("boltzmann", "preference", "trajectory")
+
+#: Methods that run on a likelihood (``fit_trajectory_birl`` fits each iteration by
+#: ``"map"``, ``"nuts"``, ``"advi"`` or ``"policy_walk"``).
+_METHODS_OF = {
+    "boltzmann": METHODS,
+    "preference": ("nuts", "map", "advi"),
+    "trajectory": ("map", "nuts", "advi", "policy_walk"),
+}
+#: The method used when ``method`` is None.
+_DEFAULT_METHOD = {"boltzmann": "nuts", "preference": "nuts", "trajectory": "map"}
+#: The mix of rollout rationalities ranked for the preference likelihood by default.
+ROLLOUT_BETAS = (0.2, 1.0, 5.0, 50.0)
+
 
 # --- field checks -----------------------------------------------------------------------
 def _is_int(v) -> bool:
@@ -65,6 +96,27 @@ def _is_int(v) -> bool:
 
 def _is_real(v) -> bool:
     return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_option_value(v) -> bool:
+    return isinstance(v, str | bool) or _is_real(v)
+
+
+def _options(v) -> tuple[tuple[str, Any], ...]:
+    items = v.items() if isinstance(v, dict) else v
+    return tuple(sorted((str(k), x) for k, x in items))
+
+
+def _is_options(v) -> bool:
+    if isinstance(v, dict):
+        items = list(v.items())
+    elif isinstance(v, tuple | list):
+        if not all(isinstance(p, tuple | list) and len(p) == 2 for p in v):
+            return False
+        items = list(v)
+    else:
+        return False
+    return all(isinstance(k, str) and k and _is_option_value(x) for k, x in items)
 
 
 def _is_weights(v) -> bool:
@@ -148,6 +200,28 @@ FIELDS: dict[str, _Field] = {
         optional=True,
     ),
     "seed": _int_field(0),
+    "likelihood": _Field(
+        f"one of {list(LIKELIHOODS)}", lambda v: isinstance(v, str) and v in LIKELIHOODS, str
+    ),
+    "method": _Field(
+        f"None (the likelihood's default) or one of {list(METHODS)}",
+        lambda v: isinstance(v, str) and v in METHODS,
+        str,
+        optional=True,
+    ),
+    "fit_options": _Field(
+        "a mapping of option names to numbers, strings or booleans",
+        _is_options,
+        _options,
+    ),
+    "rollout_betas": _Field(
+        "a non-empty 1-D sequence of finite numbers > 0",
+        lambda v: _is_weights(v) and all(x > 0 for x in np.asarray(v, dtype=object).tolist()),
+        lambda v: tuple(float(x) for x in np.asarray(v, dtype=object).tolist()),
+    ),
+    "n_pairs": _int_field(1, optional="every strictly ordered pair"),
+    "normalize": _Field('None (no gauge) or "unit"', lambda v: v == "unit", str, optional=True),
+    "iterations": _int_field(1),
 }
 
 
@@ -203,6 +277,34 @@ class GridworldExperiment:
         own adaptation otherwise. Only nutpie takes an explicit value.
     seed : int, default 0
         The one seed of the experiment (see the module notes).
+    likelihood : {"boltzmann", "preference", "trajectory"}, default "boltzmann"
+        What is fitted (:data:`LIKELIHOODS`). ``"preference"`` (B-REX) rolls out
+        ``n_trajectories`` trajectories of ``horizon`` steps from Boltzmann actors of the
+        rationalities ``rollout_betas`` (:func:`pm_birl.rollouts`), ranks them by true
+        return (:func:`pm_birl.rank_by_return`, ``n_pairs`` of them) and fits
+        :func:`pm_birl.preference_model`. ``"trajectory"`` fits the expert's
+        ``n_trajectories`` rollouts with :func:`pm_birl.fit_trajectory_birl` over
+        ``iterations`` rounds. Both need the trajectory design (``coverage=None``).
+    method : str, optional
+        How to fit (:func:`pm_birl.fit`): ``"nuts"``, ``"policy_walk"``, ``"map"``,
+        ``"advi"`` or ``"avril"``; None for ``"nuts"`` (``"map"`` with the trajectory
+        likelihood, where it is the method of each iteration). ``"policy_walk"`` and
+        ``"avril"`` need the Boltzmann likelihood (``"policy_walk"`` also runs the
+        iterations of the trajectory likelihood).
+    fit_options : mapping of str to number, str or bool, default {}
+        Keywords of the method (``delta``, ``rmax``, ``n_steps`` for PolicyWalk; ``n_steps``,
+        ``learning_rate``, ``lam``, ... for AVRIL; ``n`` for ADVI); stored as sorted pairs.
+        The method checks them and names a bad one.
+    rollout_betas : sequence of float, default (0.2, 1.0, 5.0, 50.0)
+        Rationalities of the rollouts ranked for ``"preference"`` (trajectory ``i`` uses
+        ``rollout_betas[i % len]``): a mix of qualities, from nearly random to nearly
+        optimal.
+    n_pairs : int, optional
+        Preferences kept (a random sample of the ordered pairs); None for all of them.
+    normalize : {None, "unit"}, optional
+        The gauge of :func:`pm_birl.preference_model`.
+    iterations : int, default 10
+        Rounds of :func:`pm_birl.fit_trajectory_birl`.
 
     Raises
     ------
@@ -238,6 +340,13 @@ class GridworldExperiment:
     nuts_sampler: str | None = None
     mass_matrix: str | None = None
     seed: int = 0
+    likelihood: str = "boltzmann"
+    method: str | None = None
+    fit_options: tuple[tuple[str, Any], ...] = ()
+    rollout_betas: tuple[float, ...] = ROLLOUT_BETAS
+    n_pairs: int | None = None
+    normalize: str | None = None
+    iterations: int = 10
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -271,11 +380,33 @@ class GridworldExperiment:
                     "`coverage` = None needs the trajectory design: give `n_trajectories` "
                     "and `horizon`, or a coverage in (0, 1]"
                 )
+        if self.likelihood != "boltzmann" and self.n_trajectories is None:
+            raise ParameterError(
+                f"`likelihood` = {self.likelihood!r} learns from whole trajectories: give "
+                "`n_trajectories` and `horizon` with `coverage` = None, not the state-coverage "
+                f"design (`coverage` = {self.coverage!r})"
+            )
+        allowed = _METHODS_OF[self.likelihood]
+        if self.method is not None and self.method not in allowed:
+            raise ParameterError(
+                f"`method` = {self.method!r} does not fit the {self.likelihood!r} likelihood: "
+                f"expected one of {list(allowed)}"
+            )
+        if self.normalize is not None and self.likelihood != "preference":
+            raise ParameterError(
+                f"`normalize` = {self.normalize!r} is the gauge of the preference likelihood; "
+                f"leave it None with `likelihood` = {self.likelihood!r}"
+            )
         if self.w_true is not None and len(self.w_true) != self.n_features:
             raise ParameterError(
                 f"`w_true` must hold one weight per feature (n_features = {self.n_features}), "
                 f"got {len(self.w_true)} weights {list(self.w_true)}"
             )
+
+    @property
+    def fit_method(self) -> str:
+        """The method that runs: ``method``, or the likelihood's default."""
+        return self.method or _DEFAULT_METHOD[self.likelihood]
 
     @property
     def sample_kwargs(self) -> dict:
@@ -284,11 +415,31 @@ class GridworldExperiment:
             return {}
         return {"nuts": {"adaptation": self.mass_matrix or "low_rank"}}
 
+    @property
+    def fit_kwargs(self) -> dict[str, Any]:
+        """Keywords of :func:`pm_birl.fit` for :attr:`fit_method`: the sampler settings of
+        the MCMC methods, then :attr:`fit_options`."""
+        method = self.fit_method
+        out: dict[str, Any] = {}
+        if method in ("nuts", "policy_walk"):
+            out.update(draws=self.draws, tune=self.tune, chains=self.chains)
+            if self.cores is not None:
+                out["cores"] = self.cores
+        if method == "nuts":
+            out["compute_convergence_checks"] = False
+            if self.nuts_sampler is not None:
+                out["nuts_sampler"] = self.nuts_sampler
+            out.update(self.sample_kwargs)
+        out.update(dict(self.fit_options))
+        return out
+
     def to_dict(self) -> dict[str, Any]:
-        """The settings as a JSON-ready dict (``w_true`` as a list or None)."""
+        """The settings as a JSON-ready dict (tuples as lists, ``fit_options`` as a dict)."""
         out = {f.name: getattr(self, f.name) for f in fields(self)}
-        if out["w_true"] is not None:
-            out["w_true"] = list(out["w_true"])
+        for key in ("w_true", "rollout_betas"):
+            if out[key] is not None:
+                out[key] = list(out[key])
+        out["fit_options"] = dict(self.fit_options)
         return out
 
 
@@ -307,16 +458,20 @@ class ExperimentResult:
     experiment : GridworldExperiment
         The settings.
     world : GridWorld
-    demos : Demonstrations
+    demos : Demonstrations or Preferences
+        The demonstrations, or the ranked preferences of the preference likelihood.
     w_true : ndarray, shape (n_features,)
         True reward weights (given or drawn).
     model : pm.Model
-        The Boltzmann-action model (:func:`pm_birl.boltzmann_model`).
+        The fitted model (Boltzmann, preference, or the final trajectory model).
     idata : xarray.DataTree
-        Result of :func:`pymc.sample`, with the groups ``posterior``, ``sample_stats`` and
-        ``log_likelihood`` (among others).
-    diagnosis : Diagnosis
-        :func:`pm_birl.diagnose` of ``w``.
+        The fit (:attr:`pm_birl.fitting.fit.FitResult.idata`), with the groups
+        ``posterior`` and ``log_likelihood`` (MCMC: also ``sample_stats``; the trajectory
+        likelihood: also ``history``). A MAP fit is one draw with
+        ``posterior.attrs["point_estimate"] = True``.
+    diagnosis : Diagnosis or None
+        :func:`pm_birl.diagnose` of ``w`` for the MCMC methods; None for MAP, ADVI and
+        AVRIL, where R-hat and ESS do not apply.
     metrics : dict of str to float
         :func:`pm_birl.metrics.posterior_metrics`: ``nevd``, ``evd``,
         ``policy_accuracy``, ``cosine``.
@@ -330,11 +485,11 @@ class ExperimentResult:
 
     experiment: GridworldExperiment
     world: GridWorld
-    demos: Demonstrations
+    demos: Demonstrations | Preferences
     w_true: np.ndarray
     model: pm.Model
     idata: xr.DataTree
-    diagnosis: Diagnosis
+    diagnosis: Diagnosis | None
     metrics: dict[str, float]
     seconds: float
     sample_seconds: float | None = field(default=None)
@@ -356,23 +511,28 @@ class ExperimentResult:
         """
         import arviz as az
 
+        if self.diagnosis is None:  # a point or independent draws: no chain diagnostics
+            return az.summary(self.idata, var_names=["w"], kind="stats")
         return az.summary(self.idata, var_names=["w"])
 
     def to_dict(self) -> dict[str, Any]:
         """The figures of the run as JSON-ready Python values (NaN and inf become None).
 
-        Keys: ``rhat_max``, ``ess_bulk_min``, ``ess_tail_min``, ``divergences``, ``ok``
-        (from :attr:`diagnosis`), ``nevd``, ``evd``, ``policy_accuracy``, ``cosine``
+        Keys: ``method``, ``likelihood``; ``rhat_max``, ``ess_bulk_min``,
+        ``ess_tail_min``, ``divergences``, ``ok`` (from :attr:`diagnosis`; None without
+        one); ``nevd``, ``evd``, ``policy_accuracy``, ``cosine``
         (from :attr:`metrics`), ``seconds``, ``sample_seconds``, ``w_true``, ``w_mean``
         and ``experiment`` (:meth:`GridworldExperiment.to_dict`).
         """
         d = self.diagnosis
         out: dict[str, Any] = {
-            "rhat_max": _json_float(d.rhat_max),
-            "ess_bulk_min": _json_float(d.ess_bulk_min),
-            "ess_tail_min": _json_float(d.ess_tail_min),
-            "divergences": int(d.divergences),
-            "ok": bool(d.ok),
+            "method": self.experiment.fit_method,
+            "likelihood": self.experiment.likelihood,
+            "rhat_max": None if d is None else _json_float(d.rhat_max),
+            "ess_bulk_min": None if d is None else _json_float(d.ess_bulk_min),
+            "ess_tail_min": None if d is None else _json_float(d.ess_tail_min),
+            "divergences": None if d is None else int(d.divergences),
+            "ok": None if d is None else bool(d.ok),
         }
         for key in ("nevd", "evd", "policy_accuracy", "cosine"):
             out[key] = _json_float(self.metrics[key])
@@ -429,20 +589,46 @@ class ExperimentResult:
     def __repr__(self) -> str:
         m = self.metrics
         return (
-            f"ExperimentResult({self.experiment!r}, ok={self.diagnosis.ok}, "
+            f"ExperimentResult({self.experiment!r}, "
+            f"ok={None if self.diagnosis is None else self.diagnosis.ok}, "
             f"nevd={m['nevd']:.4g}, cosine={m['cosine']:.4g}, seconds={self.seconds:.1f})"
         )
 
 
-# --- running ----------------------------------------------------------------------------
+# --- running ---------------------------------------------------------------------------
+def _data(exp: GridworldExperiment, world: GridWorld, w_true: np.ndarray, rng):
+    """The demonstrations (or ranked preferences) of ``exp``."""
+    if exp.likelihood == "preference":
+        trajectories = rollouts(
+            world,
+            w_true,
+            n_trajectories=exp.n_trajectories,
+            horizon=exp.horizon,
+            beta=list(exp.rollout_betas),
+            rng=rng,
+        )
+        return rank_by_return(trajectories, w_true, world, n_pairs=exp.n_pairs, rng=rng)
+    return demonstrate(
+        world,
+        w_true,
+        coverage=exp.coverage,
+        beta=exp.expert_beta,
+        n_trajectories=exp.n_trajectories,
+        horizon=exp.horizon,
+        rng=rng,
+    )
+
+
 def run_experiment(exp: GridworldExperiment, *, progressbar: bool = False) -> ExperimentResult:
-    """Build the world and demonstrations of ``exp``, sample the posterior and score it.
+    """Build the world and data of ``exp``, fit the posterior and score it.
 
     Steps: ``GridWorld(size, n_features, slip, discount, seed)``; the true weights
-    (``exp.w_true`` or ``N(0, 1)`` draws); :func:`pm_birl.demonstrate` from them;
-    :func:`pm_birl.boltzmann_model`; :func:`pymc.sample` with ``random_seed=exp.seed``
-    and PyMC's own convergence checks off (:func:`pm_birl.diagnose` does them);
-    :func:`pymc.compute_log_likelihood`; then :func:`pm_birl.diagnose` of ``w`` and
+    (``exp.w_true`` or ``N(0, 1)`` draws); the data -- :func:`pm_birl.demonstrate` for the
+    Boltzmann and trajectory likelihoods, ranked :func:`pm_birl.rollouts` for the preference
+    likelihood; the model (:func:`pm_birl.boltzmann_model`, :func:`pm_birl.preference_model`)
+    fitted by :func:`pm_birl.fit` with :attr:`GridworldExperiment.fit_method`, or
+    :func:`pm_birl.fit_trajectory_birl`, all with ``random_seed=exp.seed`` and PyMC's own
+    convergence checks off (:func:`pm_birl.diagnose` does them); then
     :func:`pm_birl.metrics.posterior_metrics`. Failed convergence checks are logged as a
     warning on the ``pm_birl.experiments`` logger, not raised.
 
@@ -450,7 +636,7 @@ def run_experiment(exp: GridworldExperiment, *, progressbar: bool = False) -> Ex
     ----------
     exp : GridworldExperiment
     progressbar : bool, default False
-        Show PyMC's progress bar.
+        Show the sampler's progress bar.
 
     Returns
     -------
@@ -459,8 +645,9 @@ def run_experiment(exp: GridworldExperiment, *, progressbar: bool = False) -> Ex
     Raises
     ------
     ParameterError
-        If ``exp`` is not a :class:`GridworldExperiment`, or from the metrics when the
-        true reward makes every policy equally good (normalized EVD undefined).
+        If ``exp`` is not a :class:`GridworldExperiment`, for a bad ``fit_options`` entry
+        (named by the method), or from the metrics when the true reward makes every policy
+        equally good (normalized EVD undefined).
     """
     if not isinstance(exp, GridworldExperiment):
         raise ParameterError(
@@ -476,44 +663,58 @@ def run_experiment(exp: GridworldExperiment, *, progressbar: bool = False) -> Ex
     else:
         w_true = np.asarray(exp.w_true, dtype=np.float64)
     w_true.setflags(write=False)
-    demos = demonstrate(
-        world,
-        w_true,
-        coverage=1.0 if exp.coverage is None else exp.coverage,
-        beta=exp.expert_beta,
-        n_trajectories=exp.n_trajectories,
-        horizon=exp.horizon,
-        rng=np.random.default_rng(demo_stream),
-    )
-    model = boltzmann_model(
-        world, demos, beta=exp.beta, prior=exp.prior, prior_scale=exp.prior_scale
-    )
-    with model:
-        idata = pm.sample(
-            draws=exp.draws,
-            tune=exp.tune,
-            chains=exp.chains,
-            cores=exp.cores,
-            nuts_sampler=exp.nuts_sampler,
+    data = _data(exp, world, w_true, np.random.default_rng(demo_stream))
+    method = exp.fit_method
+    if exp.likelihood == "trajectory":
+        traj_fit = fit_trajectory_birl(
+            world,
+            data,
+            iterations=exp.iterations,
+            method=method,
+            beta=exp.beta,
+            prior=exp.prior,
+            prior_scale=exp.prior_scale,
             random_seed=exp.seed,
             progressbar=progressbar,
-            compute_convergence_checks=False,
-            **exp.sample_kwargs,
+            **exp.fit_kwargs,
         )
-    idata = pm.compute_log_likelihood(idata, model=model, progressbar=False)
+        model, idata = traj_fit.model, traj_fit.idata
+        mcmc = "sample_stats" in idata.children
+        diagnosis = diagnose(idata, var_names="w") if mcmc else None
+    else:
+        if exp.likelihood == "preference":
+            model = preference_model(
+                world,
+                data,
+                beta=exp.beta,
+                prior=exp.prior,
+                prior_scale=exp.prior_scale,
+                normalize=exp.normalize,
+            )
+        else:
+            model = boltzmann_model(
+                world, data, beta=exp.beta, prior=exp.prior, prior_scale=exp.prior_scale
+            )
+        result = fit(
+            model,
+            method=method,
+            random_seed=exp.seed,
+            progressbar=progressbar,
+            **exp.fit_kwargs,
+        )
+        idata, diagnosis = result.idata, result.diagnosis
     seconds = time.perf_counter() - start
     raw = idata["posterior"].attrs.get("sampling_time")
     sample_seconds = float(raw) if isinstance(raw, numbers.Real) else None
 
-    diagnosis = diagnose(idata, var_names="w")
     metrics = posterior_metrics(world, w_true, idata)
     logger.info("fit in %.1f s (sampling %s s): %s", seconds, sample_seconds, metrics)
-    if not diagnosis.ok:
+    if diagnosis is not None and not diagnosis.ok:
         logger.warning("convergence checks failed: %s", "; ".join(diagnosis.failures))
     return ExperimentResult(
         experiment=exp,
         world=world,
-        demos=demos,
+        demos=data,
         w_true=w_true,
         model=model,
         idata=idata,
