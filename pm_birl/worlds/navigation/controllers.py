@@ -49,8 +49,8 @@ saturated commands plus independent Gaussian actuation errors,
 ``v + noise_v * e1`` and ``omega + noise_omega * e2`` (``e1, e2 ~ N(0, 1)``, drawn every
 step from the given ``rng``). A rollout *succeeds* if it arrives within ``max_duration``
 seconds and every pose up to its arrival is free, ``scene.is_free(xy)`` (a scene keeps
-the robot's radius clear of obstacles in ``is_free``). After arrival (or at ``max_duration``) a rollout's pose is
-held fixed.
+the robot's radius clear of obstacles in ``is_free``). After arrival (or at
+``max_duration``) a rollout's pose is held fixed.
 """
 
 from __future__ import annotations
