@@ -1,0 +1,174 @@
+"""pm_birl.fit: dispatch, the FitResult form of every method, the MAP flag, bad input."""
+
+import importlib.util
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pymc as pm  # noqa: E402
+import pytest  # noqa: E402
+
+import pm_birl  # noqa: E402
+from pm_birl.diagnostics import Diagnosis  # noqa: E402
+from pm_birl.errors import ParameterError  # noqa: E402
+from pm_birl.fitting.avril import avril  # noqa: E402
+from pm_birl.fitting.fit import METHODS, FitResult, fit  # noqa: E402
+from pm_birl.metrics import posterior_metrics  # noqa: E402
+from pm_birl.plotting import plot_reward_posterior  # noqa: E402
+
+W_TRUE = np.array([1.0, -1.0])
+
+
+@pytest.fixture(scope="module")
+def world():
+    return pm_birl.GridWorld(size=4, n_features=2, slip=0.1, seed=0)
+
+
+@pytest.fixture(scope="module")
+def model(world):
+    demos = pm_birl.demonstrate(world, W_TRUE, rng=0)
+    return pm_birl.boltzmann_model(world, demos, beta=5.0)
+
+
+def _check_form(res: FitResult, method: str, shape: tuple[int, int], world) -> None:
+    assert isinstance(res, FitResult) and res.method == method and res.seconds > 0
+    post = res.idata["posterior"]
+    assert post["w"].dims == ("chain", "draw", "feature")
+    assert post["w"].shape == (*shape, 2)
+    assert list(post["feature"].values) == ["f0", "f1"]
+    assert post.attrs["method"] == method and res.idata.attrs["method"] == method
+    assert "log_likelihood" in res.idata.children
+    assert res.idata["log_likelihood"]["actions"].shape == (*shape, 16)
+    metrics = posterior_metrics(world, W_TRUE, res.idata)
+    assert metrics["nevd"] <= 0.05, metrics
+    fig = plot_reward_posterior(world, res.idata, w_true=W_TRUE)
+    assert len(fig.axes) >= 3
+    plt.close(fig)
+
+
+def test_map_is_one_flagged_draw_at_a_local_maximum(world, model):
+    res = fit(model, method="map", random_seed=0)
+    _check_form(res, "map", (1, 1), world)
+    assert res.point_estimate and res.idata["posterior"].attrs["point_estimate"] is True
+    assert res.diagnosis is None
+    w_map = res.w_mean()
+    logp = model.compile_logp()
+    best = logp({"w": w_map})
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        assert logp({"w": w_map + 0.05 * rng.normal(size=2)}) < best
+
+
+def test_advi_gives_independent_draws_and_a_loss_trace(world, model):
+    res = fit(model, method="advi", random_seed=1, n=3000, n_draws=200)
+    _check_form(res, "advi", (1, 200), world)
+    assert not res.point_estimate and res.diagnosis is None
+    loss = res.idata["optimization"]["loss"].values
+    assert loss.shape == (3000,) and loss[-300:].mean() < loss[:300].mean()
+
+
+def test_avril_through_fit_equals_the_direct_call(world, model):
+    res = fit(model, method="avril", random_seed=2, n_steps=300, n_draws=50)
+    _check_form(res, "avril", (1, 50), world)
+    assert res.diagnosis is None
+    demos = pm_birl.demonstrate(world, W_TRUE, rng=0)
+    direct = avril(world, demos, beta=5.0, n_steps=300, n_draws=50, random_seed=2)
+    np.testing.assert_array_equal(
+        res.idata["posterior"]["w"].values, direct.idata["posterior"]["w"].values
+    )
+
+
+@pytest.mark.slow  # nutpie compiles the model afresh in each process: about 30 s here
+def test_nuts_is_diagnosed(world, model):
+    res = fit(model, random_seed=3, draws=200, tune=200, chains=2, cores=1)
+    _check_form(res, "nuts", (2, 200), world)
+    assert isinstance(res.diagnosis, Diagnosis) and res.diagnosis.var_names == ("w",)
+    assert res.diagnosis.has_divergence_stat
+    assert not res.point_estimate
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("pm_birl.fitting.policy_walk") is None,
+    reason="pm_birl.fitting.policy_walk is not in this checkout",
+)
+def test_policy_walk_dispatch_splits_step_and_sample_kwargs(world):
+    demos = pm_birl.demonstrate(world, W_TRUE, rng=0)
+    model = pm_birl.boltzmann_model(world, demos, beta=5.0, prior="uniform", prior_scale=2.0)
+    res = fit(
+        model, method="policy_walk", random_seed=4, delta=0.1, n_steps=5,
+        draws=200, tune=50, chains=2, cores=1,
+    )  # fmt: skip
+    _check_form(res, "policy_walk", (2, 200), world)
+    assert isinstance(res.diagnosis, Diagnosis)
+    assert "accept" in res.idata["sample_stats"].data_vars
+    w = res.idata["posterior"]["w"].values
+    np.testing.assert_allclose(w / 0.1, np.round(w / 0.1), atol=1e-9)  # on the delta lattice
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("pm_birl.likelihoods.preferences") is None
+    or importlib.util.find_spec("pm_birl.preferences") is None,
+    reason="the preference model is not in this checkout",
+)
+@pytest.mark.parametrize("normalize", [None, "unit"])
+def test_find_map_works_on_the_preference_model(world, normalize):
+    from pm_birl.likelihoods.preferences import preference_model
+    from pm_birl.preferences import Preferences
+
+    demos = pm_birl.demonstrate(world, W_TRUE, n_trajectories=8, horizon=6, beta=1.0, rng=5)
+    returns = Preferences(world, demos, [[0, 1]]).returns(W_TRUE)
+    pairs = [
+        (i, j) if returns[i] < returns[j] else (j, i)
+        for i in range(8)
+        for j in range(i + 1, 8)
+        if returns[i] != returns[j]
+    ]
+    model = preference_model(world, Preferences(world, demos, pairs), normalize=normalize)
+    # the unit gauge's w = w_raw / ||w_raw|| is undefined at the default start w_raw = 0,
+    # so that model needs a jittered (or explicit) initial point
+    kwargs = {"jitter": True, "random_seed": 0} if normalize == "unit" else {}
+    res = fit(model, method="map", **kwargs)
+    post = res.idata["posterior"]
+    assert post["w"].shape == (1, 1, 2) and res.point_estimate
+    assert "log_likelihood" in res.idata.children
+    w = res.w_mean()
+    assert w[0] > w[1]  # the truth prefers f0 to f1
+
+
+def test_unknown_method_lists_the_valid_ones(model):
+    with pytest.raises(ParameterError, match=r"`method` must be one of \('nuts', 'policy_walk'"):
+        fit(model, method="gibbs")
+    assert METHODS == ("nuts", "policy_walk", "map", "advi", "avril")
+
+
+def test_bad_model_and_arguments_raise(world, model):
+    with pytest.raises(ParameterError, match="`model` must be a pm.Model"):
+        fit("model", method="map")
+    with pm.Model() as other:
+        pm.Normal("x")
+    with pytest.raises(ParameterError, match="no variable 'w'"):
+        fit(other, method="map")
+    with pytest.raises(ParameterError, match="`progressbar` must be True or False"):
+        fit(model, method="map", progressbar="yes")
+    with pytest.raises(ParameterError, match="`n_draws` must be an int >= 1"):
+        fit(model, method="advi", n_draws=0)
+    with pytest.raises(ParameterError, match="`random_seed`"):
+        fit(model, method="advi", random_seed=-1)
+
+
+def test_avril_refuses_models_it_cannot_read(world):
+    demos = pm_birl.demonstrate(world, W_TRUE, rng=0)
+    free_beta = pm_birl.boltzmann_model(world, demos, beta=pm.Gamma.dist(2.0, 0.5))
+    with pytest.raises(ParameterError, match="needs a fixed rationality"):
+        fit(free_beta, method="avril")
+    laplace = pm_birl.boltzmann_model(world, demos, prior="laplace")
+    with pytest.raises(ParameterError, match="model's prior is 'laplace'"):
+        fit(laplace, method="avril")
+    normal = pm_birl.boltzmann_model(world, demos)
+    with pytest.raises(ParameterError, match="`beta` comes from the model"):
+        fit(normal, method="avril", beta=2.0)
+    with pytest.raises(ParameterError, match="`lam` must be"):
+        fit(normal, method="avril", lam=-1.0)
