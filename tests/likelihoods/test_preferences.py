@@ -250,3 +250,37 @@ def test_bad_input_raises_a_named_error_before_compiling(case, no_compilation):
     assert issubclass(error, PMBirlError)
     with pytest.raises(error, match=match):
         preference_model(world, prefs, **kwargs)
+
+
+# --- recovery over 10 seeds (slow) --------------------------------------------------------
+@pytest.mark.slow
+def test_recovery_over_ten_seeds_on_the_8x8_grid(capsys):
+    """20 ranked rollouts (horizon 30, beta None/5/1/0.2) reach nEVD <= 0.1 on every seed."""
+    rows = []
+    for seed in range(10):
+        world = pm_birl.GridWorld(size=8, n_features=4, slip=0.1, discount=0.95, seed=seed)
+        w_true = np.random.default_rng(seed).normal(size=4)
+        betas = [None, 5.0, 1.0, 0.2]
+        trajs = rollouts(world, w_true, n_trajectories=20, horizon=30, beta=betas, rng=seed)
+        model = preference_model(world, rank_by_return(trajs, w_true, world), beta=1.0)
+        idata = nutpie.sample(
+            nutpie.compile_pymc_model(model),
+            draws=500, tune=500, chains=2, seed=seed, progress_bar=False,
+        )  # fmt: skip
+        w_mean = idata["posterior"]["w"].mean(("chain", "draw")).values
+        rows.append(
+            (
+                centred_cosine(w_true, w_mean),
+                normalized_evd(world, w_true, w_mean),
+                int(idata["sample_stats"]["diverging"].sum()),
+            )
+        )
+    cos, nevd, div = (np.array(c) for c in zip(*rows, strict=True))
+    with capsys.disabled():
+        print(
+            f"\nB-REX 8x8: median cosine {np.median(cos):.4f} (min {cos.min():.4f}), median "
+            f"nEVD {np.median(nevd):.2e} (max {nevd.max():.2e}), divergences {div.sum()}"
+        )
+    assert np.median(cos) >= 0.95 and cos.min() >= 0.9
+    assert nevd.max() <= 0.1
+    assert div.sum() == 0
