@@ -337,7 +337,7 @@ def read_card(path: str | PathLike[str]) -> Card:
         )
     try:
         experiment = GridworldExperiment(**kwargs)
-    except ParameterError as exc:  # pragma: no cover - every case is checked above
+    except ParameterError as exc:  # settings that only conflict with each other
         raise CardError(f"{src}: {exc}") from None
 
     output = data.get("output", {})

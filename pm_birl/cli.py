@@ -88,7 +88,13 @@ def _report(result, *, json_path: Path | None, png_path: Path | None) -> None:
     print("Posterior of w:")
     print(result.summary())
     print()
-    print(repr(result.diagnosis))
+    if result.diagnosis is None:
+        print(
+            f"Convergence checks: not applicable to method {result.experiment.fit_method!r} "
+            "(a point estimate or independent draws from a fitted approximation)"
+        )
+    else:
+        print(repr(result.diagnosis))
     print()
     print("Recovery metrics (posterior mean of w):")
     for key, value in result.metrics.items():

@@ -230,3 +230,63 @@ def test_known_table_as_a_value(tmp_path):
     path = _write(tmp_path, 'world = "gridworld"\n')
     with pytest.raises(CardError, match=r'world = "gridworld" \(a string\).*table \[world\]'):
         load_card(path)
+
+
+# --- the other likelihoods and methods --------------------------------------------------
+GRIDWORLD_CARDS = sorted((ROOT / "models").glob("gridworld-*.toml"))
+
+
+def test_every_shipped_gridworld_card_reads(tmp_path):
+    assert {p.stem for p in GRIDWORLD_CARDS} >= {
+        "gridworld-boltzmann",
+        "gridworld-preference",
+        "gridworld-avril",
+        "gridworld-policywalk",
+    }
+    for path in GRIDWORLD_CARDS:
+        card = read_card(path)
+        assert card.png is not None, path
+        again = read_card(_write(tmp_path, dump_card(card.experiment, png=card.png), path.name))
+        assert again.experiment == card.experiment, path
+
+
+def test_method_and_options_are_read(tmp_path):
+    text = SMALL + '\n[fit]\nmethod = "policy_walk"\noptions = {delta = 0.05, n_steps = 10}\n'
+    text = _replace(text, 'nuts_sampler = "pymc"\n', "")
+    exp = load_card(_write(tmp_path, text))
+    assert exp.method == "policy_walk" and exp.fit_method == "policy_walk"
+    assert exp.fit_options == (("delta", 0.05), ("n_steps", 10))
+    kwargs = exp.fit_kwargs
+    assert kwargs["delta"] == 0.05 and kwargs["draws"] == 100 and "nuts" not in kwargs
+    assert load_card(_write(tmp_path, dump_card(exp), name="again.toml")) == exp
+
+
+def test_preference_card_reads_its_design(tmp_path):
+    text = _replace(SMALL, "coverage = 0.75", "n_trajectories = 6\nhorizon = 5\nn_pairs = 9")
+    text = _replace(
+        text, 'likelihood = "boltzmann"', 'likelihood = "preference"\nnormalize = "unit"'
+    )
+    exp = load_card(_write(tmp_path, text))
+    assert (exp.likelihood, exp.n_pairs, exp.normalize) == ("preference", 9, "unit")
+    assert exp.fit_method == "nuts"
+
+
+@pytest.mark.parametrize(
+    ("extra", "pattern"),
+    [
+        ('[fit]\nmethod = "gibbs"\n', r"fit\.method = \"gibbs\".*one of \['nuts'"),
+        ("[fit]\niterations = 0\n", r"fit\.iterations = 0 .*int >= 1"),
+        ("[fit]\noptions = {delta = [1, 2]}\n", r"fit\.options = \{\.\.\.\} \(a table\)"),
+        ("[fit]\nmystery = 1\n", r"unknown key fit\.mystery"),
+    ],
+)
+def test_bad_fit_entry_raises_card_error(tmp_path, extra, pattern):
+    with pytest.raises(CardError, match=pattern):
+        read_card(_write(tmp_path, SMALL + "\n" + extra))
+
+
+def test_method_of_another_likelihood_is_refused(tmp_path):
+    text = _replace(SMALL, "coverage = 0.75", "n_trajectories = 6\nhorizon = 5")
+    text = _replace(text, 'likelihood = "boltzmann"', 'likelihood = "preference"')
+    with pytest.raises(CardError, match="`method` = 'avril' does not fit"):
+        read_card(_write(tmp_path, text + '\n[fit]\nmethod = "avril"\n'))

@@ -213,3 +213,83 @@ def test_mass_matrix_defaults_to_low_rank_with_nutpie_and_is_refused_elsewhere()
         GridworldExperiment(nuts_sampler="pymc", mass_matrix="low_rank")
     with pytest.raises(ParameterError, match="mass_matrix"):
         GridworldExperiment(mass_matrix="dense")
+
+
+# --- every likelihood and method on one tiny world --------------------------------------
+_TINY_TRAJ = dict(size=4, n_features=2, slip=0.0, coverage=None, n_trajectories=8, horizon=6)
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        dict(size=4, n_features=2, coverage=1.0, method="map"),
+        dict(size=4, n_features=2, coverage=1.0, method="avril", fit_options={"n_steps": 300}),
+        dict(**_TINY_TRAJ, likelihood="preference", method="map"),
+        dict(**_TINY_TRAJ, likelihood="trajectory", iterations=2),
+    ],
+    ids=["boltzmann-map", "boltzmann-avril", "preference-map", "trajectory-map"],
+)
+def test_every_likelihood_and_method_is_scored_alike(settings):
+    exp = GridworldExperiment(seed=1, **settings)
+    result = run_experiment(exp)
+    assert result.diagnosis is None  # a point or a fitted approximation: no chains
+    out = result.to_dict()
+    assert out["method"] == exp.fit_method and out["likelihood"] == exp.likelihood
+    assert out["rhat_max"] is None and out["ok"] is None
+    assert 0.0 <= out["nevd"] <= 1.0 and -1.0 <= out["cosine"] <= 1.0
+    assert len(out["w_mean"]) == 2
+    json.dumps(out)
+    assert result.summary().shape[0] == 2
+
+
+def test_policy_walk_experiment_has_a_diagnosis():
+    exp = GridworldExperiment(
+        size=4,
+        n_features=2,
+        coverage=1.0,
+        prior="uniform",
+        prior_scale=2.0,
+        method="policy_walk",
+        fit_options={"delta": 0.1, "n_steps": 5},
+        draws=100,
+        tune=20,
+        chains=2,
+        cores=1,
+        seed=2,
+    )
+    result = run_experiment(exp)
+    assert result.diagnosis is not None
+    assert result.idata["posterior"].sizes["draw"] == 100
+    assert "accept_rate" in result.idata["sample_stats"]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"likelihood": "maxent"}, "likelihood"),
+        ({"likelihood": "preference"}, "likelihood"),
+        ({"method": "gibbs"}, "method"),
+        ({**_TINY_TRAJ, "likelihood": "preference", "method": "avril"}, "method"),
+        ({**_TINY_TRAJ, "likelihood": "trajectory", "method": "avril"}, "method"),
+        ({"normalize": "unit"}, "normalize"),
+        ({"normalize": "l1"}, "normalize"),
+        ({"rollout_betas": []}, "rollout_betas"),
+        ({"rollout_betas": [1.0, 0.0]}, "rollout_betas"),
+        ({"n_pairs": 0}, "n_pairs"),
+        ({"iterations": 0}, "iterations"),
+        ({"fit_options": {"delta": [1, 2]}}, "fit_options"),
+        ({"fit_options": "delta=1"}, "fit_options"),
+    ],
+)
+def test_bad_method_settings_raise_a_named_error(kwargs, name):
+    with pytest.raises(ParameterError, match=f"`{name}`"):
+        GridworldExperiment(**kwargs)
+
+
+def test_fit_kwargs_follow_the_method():
+    nuts = GridworldExperiment(draws=10, tune=5, chains=1).fit_kwargs
+    assert nuts["draws"] == 10 and nuts["compute_convergence_checks"] is False
+    assert nuts["nuts"] == {"adaptation": "low_rank"}
+    avril = GridworldExperiment(method="avril", fit_options={"lam": 0.5}).fit_kwargs
+    assert avril == {"lam": 0.5}
+    assert GridworldExperiment(fit_options={"b": 1, "a": 2}).fit_options == (("a", 2), ("b", 1))
