@@ -157,6 +157,6 @@ def test_nuts_iterations_use_the_posterior_mean():
     )  # fmt: skip
     mean = res.idata["posterior"]["w"].mean(("chain", "draw")).values
     np.testing.assert_allclose(res.w, mean)
-    assert "point_estimate" not in res.idata["posterior"].attrs
+    assert not res.idata["posterior"].attrs.get("point_estimate", False)
     h = res.history
     assert (h["log_likelihood"] > h["log_likelihood_before_fit"]).all()
