@@ -7,11 +7,18 @@
 * :mod:`~pm_birl.worlds.navigation.crowd`: a Helbing social-force model for moving scenes;
 * :mod:`~pm_birl.worlds.navigation.presets`: :func:`lobby`, :func:`corridor`,
   :func:`airport` and the paper's :func:`reference_weights`;
-* :mod:`~pm_birl.worlds.navigation.plotting`: :func:`plot_scene`.
+* :mod:`~pm_birl.worlds.navigation.plotting`: :func:`plot_scene`;
+* :mod:`~pm_birl.worlds.navigation.controllers`: the POSQ steering controller of a
+  differential-drive robot, simulated under noise (:class:`POSQController`);
+* :mod:`~pm_birl.worlds.navigation.builder`: :func:`build_navigation_graph`, which samples
+  and refines the controller graph of a scene (:class:`NavigationGraph`).
 
-See ``docs/navigation.md`` for the formulas and units.
+See ``docs/navigation.md`` for the formulas and units and ``docs/controller_graphs.md``
+for the controller and the construction.
 """
 
+from pm_birl.worlds.navigation.builder import NavigationGraph, build_navigation_graph
+from pm_birl.worlds.navigation.controllers import EdgeEvaluation, POSQController, Rollouts
 from pm_birl.worlds.navigation.crowd import SocialForceModel
 from pm_birl.worlds.navigation.features import FEATURE_NAMES, FEATURE_UNITS, FeatureParameters
 from pm_birl.worlds.navigation.plotting import plot_scene
@@ -29,6 +36,11 @@ __all__ = [
     "FEATURE_UNITS",
     "REFERENCE_COSTS",
     "Circle",
+    "EdgeEvaluation",
+    "NavigationGraph",
+    "POSQController",
+    "Rollouts",
+    "build_navigation_graph",
     "FeatureParameters",
     "Flow",
     "People",
