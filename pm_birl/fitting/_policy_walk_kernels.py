@@ -11,10 +11,12 @@ is an integer vector ``idx[k]`` with ``w = idx * delta`` and ``|idx[k]| <= nmax`
 
 The log posterior is split into :func:`log_prior` (closed-form named priors, selected by
 ``PRIOR_CODES``) and :func:`log_likelihood`, a dispatch on ``LIKELIHOOD_CODES`` over
-likelihoods that are functions of ``Q*`` only. A new likelihood of ``Q*`` (for example the
-trajectory-sample likelihood ``logits = beta * (counts @ Q*.ravel())``) is one more kernel
-and one more branch there; its data go in ``lik_index`` (int64, 2-d) and ``lik_value``
-(float64, 2-d), which the walk passes through untouched.
+likelihoods that are functions of ``Q*`` only: the Boltzmann likelihood of state-action
+pairs (:func:`boltzmann_loglik`) and the trajectory-sample likelihood
+(:func:`trajectory_loglik`, ``logits = beta * [zeta_e, zeta_1, ..., zeta_G]`` with
+``zeta = counts . Q*``). Each likelihood's data go in ``lik_index`` (int64, 2-d) and
+``lik_value`` (float64, 2-d), which the walk passes through untouched; a further
+likelihood of ``Q*`` is one more kernel and one more branch.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ __all__ = [
     "LIKELIHOOD_CODES",
     "log_prior",
     "boltzmann_loglik",
+    "trajectory_loglik",
+    "trajectory_data",
     "log_likelihood",
     "tie_tolerance",
     "optimal_at",
@@ -42,7 +46,7 @@ _jit = numba.njit(cache=True, nogil=True)
 #: under PyMC's interval transform).
 PRIOR_CODES = {"normal": 0, "laplace": 1, "uniform": 2}
 #: Likelihoods of ``Q*`` the walk can evaluate.
-LIKELIHOOD_CODES = {"boltzmann": 0}
+LIKELIHOOD_CODES = {"boltzmann": 0, "trajectory": 1}
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 
@@ -92,15 +96,95 @@ def boltzmann_loglik(Q, beta, demo_state, demo_action, action_mask):
     return total
 
 
+def trajectory_data(expert_counts, generated_counts) -> tuple[np.ndarray, np.ndarray]:
+    """Sparse ``(lik_index, lik_value)`` of the trajectory-sample likelihood.
+
+    Parameters
+    ----------
+    expert_counts : array_like, shape (E, S, A)
+        Visit counts of the ``E >= 1`` expert trajectories.
+    generated_counts : array_like, shape (G, S, A)
+        Visit counts of the ``G >= 1`` generated trajectories.
+
+    Returns
+    -------
+    lik_index : ndarray of int64, shape (2, 1 + nnz)
+        Column 0 is the header ``(E, G)``. Column ``1 + t`` is ``(j, s * A + a)`` for the
+        ``t``-th nonzero count: candidate ``j`` (``0 .. E-1`` the expert trajectories,
+        ``E .. E+G-1`` the generated ones, ascending) and the flat state-action pair.
+    lik_value : ndarray of float64, shape (1, nnz)
+        ``lik_value[0, t]`` is the count of column ``1 + t``.
+
+    Only nonzero counts are stored, so ``Q*`` is read at visited pairs only (which are
+    available and non-terminal: the planner's ``-inf`` at unavailable pairs is never
+    touched) and a contraction costs ``O(nnz)``, not ``O((E + G) S A)``.
+    """
+    ce = np.asarray(expert_counts, dtype=np.float64)
+    cg = np.asarray(generated_counts, dtype=np.float64)
+    E, G = ce.shape[0], cg.shape[0]
+    flat = np.concatenate([ce.reshape(E, -1), cg.reshape(G, -1)])
+    j, pair = np.nonzero(flat)  # row-major: candidates ascending
+    index = np.empty((2, 1 + j.size), dtype=np.int64)
+    index[:, 0] = (E, G)
+    index[0, 1:] = j
+    index[1, 1:] = pair
+    value = np.ascontiguousarray(flat[j, pair][None, :], dtype=np.float64)
+    return index, value
+
+
+@_jit
+def trajectory_loglik(Q, beta, lik_index, lik_value):
+    """Trajectory-sample log-likelihood, summed over the expert trajectories.
+
+    With ``zeta_j = sum_{s,a} counts[j, s, a] Q[s, a]`` and, for each expert trajectory
+    ``e``, ``logits_e = beta * [zeta_e, zeta_E, ..., zeta_{E+G-1}]``, returns
+    ``sum_e logits_e[0] - logsumexp(logits_e)``.
+
+    ``Q``: shape ``(S, A)``; ``lik_index`` (shape ``(2, 1 + nnz)``) and ``lik_value``
+    (shape ``(1, nnz)``) as made by :func:`trajectory_data`. The generated candidates'
+    terms are summed once, against their own maximum, and rescaled for each expert
+    trajectory, so the cost is ``O(nnz + E + G)``.
+    """
+    A = Q.shape[1]
+    E = lik_index[0, 0]
+    G = lik_index[1, 0]
+    zeta = np.zeros(E + G)
+    for t in range(lik_value.shape[1]):
+        j = lik_index[0, t + 1]
+        p = lik_index[1, t + 1]
+        zeta[j] += lik_value[0, t] * Q[p // A, p % A]
+    m_g = -np.inf
+    for i in range(E, E + G):
+        if beta * zeta[i] > m_g:
+            m_g = beta * zeta[i]
+    s_g = 0.0  # sum_i exp(beta zeta_i - m_g) over the generated candidates, >= 1
+    for i in range(E, E + G):
+        s_g += np.exp(beta * zeta[i] - m_g)
+    total = 0.0
+    for e in range(E):
+        x = beta * zeta[e]
+        if x >= m_g:  # logsumexp = x + log(1 + exp(m_g - x) s_g)
+            total -= np.log1p(np.exp(m_g - x) * s_g)
+        else:  # logsumexp = m_g + log(exp(x - m_g) + s_g)
+            total += x - m_g - np.log(np.exp(x - m_g) + s_g)
+    return total
+
+
 @_jit
 def log_likelihood(lik_kind, Q, beta, lik_index, lik_value, action_mask):
     """Log-likelihood of the data given ``Q*`` (shape ``(S, A)``) and ``beta``.
 
-    ``lik_kind`` is a value of :data:`LIKELIHOOD_CODES`. Boltzmann: ``lik_index`` is
-    ``[demo_state, demo_action]`` (shape ``(2, N)``), ``lik_value`` is unused.
+    ``lik_kind`` is a value of :data:`LIKELIHOOD_CODES`.
+
+    * Boltzmann (0): ``lik_index`` is ``[demo_state, demo_action]`` (shape ``(2, N)``),
+      ``lik_value`` is unused.
+    * Trajectory (1): ``lik_index``, ``lik_value`` from :func:`trajectory_data`;
+      ``action_mask`` is unused (only visited, available pairs are read).
     """
     if lik_kind == 0:
         return boltzmann_loglik(Q, beta, lik_index[0], lik_index[1], action_mask)
+    if lik_kind == 1:
+        return trajectory_loglik(Q, beta, lik_index, lik_value)
     raise ValueError("unknown likelihood code")
 
 

@@ -8,6 +8,10 @@ proposal cheaply when the current optimal policy stays optimal there (with linea
 solve), re-solves by policy iteration warm-started from the current policy only when some
 action beats ``pi(s)``, and accepts with probability ``min(1, exp(logpost' - logpost))``.
 
+Two likelihoods of ``Q*`` are supported: the Boltzmann likelihood of
+:func:`pm_birl.boltzmann_model` and the trajectory-sample likelihood of
+:func:`pm_birl.likelihoods.trajectory.trajectory_model`.
+
 The whole inner loop runs in compiled, ``nogil`` numba code
 (:mod:`pm_birl.fitting._policy_walk_kernels`); each recorded draw is the state after
 ``n_steps`` iterations, so PyMC's per-draw overhead is paid once per ``n_steps``.
@@ -42,7 +46,7 @@ _SNAP_ATOL = 1e-6
 
 
 class PolicyWalk(BlockedStep):
-    """PolicyWalk: a Metropolis grid walk over ``w`` for ``pm_birl.boltzmann_model``.
+    """PolicyWalk: a Metropolis grid walk over ``w`` for the Boltzmann and trajectory models.
 
     Parameters
     ----------
@@ -66,8 +70,11 @@ class PolicyWalk(BlockedStep):
         replaces it per chain from its ``random_seed`` (as for every PyMC step), so seed
         ``pm.sample`` for reproducible chains.
     model : pm.Model, optional
-        A model from :func:`pm_birl.boltzmann_model` with a named prior (``"normal"``,
-        ``"laplace"`` or ``"uniform"``); taken from the context by default.
+        A model from :func:`pm_birl.boltzmann_model` or
+        :func:`pm_birl.likelihoods.trajectory.trajectory_model` with a named prior
+        (``"normal"``, ``"laplace"`` or ``"uniform"``); taken from the context by default.
+        A trajectory model's generated set is read when the step is built: after
+        :func:`~pm_birl.likelihoods.trajectory.set_generated`, build a new step.
     initial_point : dict, optional
         Point (of value variables) at which the log posterior is verified; the model's
         initial point by default.
@@ -84,8 +91,10 @@ class PolicyWalk(BlockedStep):
     -----
     * **Target.** The lattice restriction of the posterior density of ``w`` (no Jacobian:
       the walk moves ``w`` itself, not its transformed value), conditional on ``beta``:
-      the closed-form named prior plus the Boltzmann log-likelihood
-      ``sum_n beta Q*(s_n, a_n) - logsumexp_b beta Q*(s_n, b)``.
+      the closed-form named prior plus the model's log-likelihood: Boltzmann,
+      ``sum_n beta Q*(s_n, a_n) - logsumexp_b beta Q*(s_n, b)``, or trajectory-sample,
+      ``sum_e beta zeta_e - logsumexp(beta [zeta_e, zeta_1, ..., zeta_G])`` with
+      ``zeta_j = sum_{s,a} counts[j, s, a] Q*(s, a)``.
     * **Uniform prior.** Its support is taken as the *open* box ``(-scale, scale)^K``:
       lattice points on its boundary map to ``+-inf`` under PyMC's interval transform and
       are never proposed successfully (their log density is ``-inf``).
@@ -144,7 +153,7 @@ class PolicyWalk(BlockedStep):
         blocked: bool = True,
     ) -> None:
         model = pm.modelcontext(model)
-        spec = model_spec(model, likelihood="boltzmann")
+        spec = model_spec(model, likelihood=("boltzmann", "trajectory"))
         if spec.prior is None:
             raise ParameterError(
                 "`model` has a custom prior on w; PolicyWalk supports the named priors "
@@ -243,6 +252,11 @@ class PolicyWalk(BlockedStep):
                 np.stack([spec.data["demo_state"], spec.data["demo_action"]]), dtype=np.int64
             )
             return pwk.LIKELIHOOD_CODES["boltzmann"], index, np.zeros((0, 0))
+        if spec.likelihood == "trajectory":
+            index, value = pwk.trajectory_data(
+                spec.data["expert_counts"], spec.data["generated_counts"]
+            )
+            return pwk.LIKELIHOOD_CODES["trajectory"], index, value
         raise ParameterError(  # pragma: no cover - model_spec already restricts the kind
             f"PolicyWalk has no likelihood kernel for {spec.likelihood!r}"
         )
@@ -331,8 +345,10 @@ class PolicyWalk(BlockedStep):
             raise ParameterError(
                 "PolicyWalk's compiled log posterior does not match model.compile_logp() at "
                 f"w = {used[i].tolist()}: difference from the initial point {d_ours[i]!r} vs "
-                f"{d_theirs[i]!r}. The model must be pm_birl.boltzmann_model with a named "
-                "prior and no extra terms (potentials, other observed variables)"
+                f"{d_theirs[i]!r}. The model must be pm_birl.boltzmann_model or "
+                "trajectory_model with a named prior and no extra terms (potentials, other "
+                "observed variables), and a trajectory model's generated set must not have "
+                "changed since the step was built"
             )
 
     # ------------------------------------------------------------------ PyMC protocol
