@@ -270,8 +270,8 @@ class TrajectoryFit:
 def _fit_module():
     if importlib.util.find_spec("pm_birl.fitting.fit") is None:
         return None
-    from pm_birl.fitting import fit as fit_module
-
+    # not ``from pm_birl.fitting import fit``: the package binds that name to the function
+    fit_module = importlib.import_module("pm_birl.fitting.fit")
     return fit_module if callable(getattr(fit_module, "fit", None)) else None
 
 
