@@ -16,6 +16,7 @@ import pm_birl
 from pm_birl.errors import ParameterError
 from pm_birl.fitting import _policy_walk_kernels as pwk
 from pm_birl.fitting.policy_walk import PolicyWalk
+from pm_birl.likelihoods.spec import model_spec
 from pm_birl.planning import kernels as planner
 
 
@@ -374,3 +375,160 @@ def test_posterior_matches_nuts(small):
             q, ("chain", "draw")
         )
         np.testing.assert_array_less(np.abs(d.values), 4 * combined("quantile", prob=q))
+
+
+# --------------------------------------------------------------------------- trajectory model
+@pytest.fixture(scope="module")
+def trajectory_small():
+    """4x4 grid, 2 one-hot features, 6 expert and 4 uniform-policy trajectories of 8 steps.
+
+    With one-hot features only ``w[0] - w[1]`` is identified, so the posterior is a ridge
+    along the diagonal of the ``uniform(-2, 2)`` box.
+    """
+    from pm_birl.fitting.trajectory import sample_trajectories
+    from pm_birl.likelihoods.trajectory import trajectory_model
+    from pm_birl.planning import uniform_policy
+
+    world = pm_birl.GridWorld(size=4, n_features=2, slip=0.1, seed=0)
+    expert = pm_birl.demonstrate(world, [1.0, -1.0], n_trajectories=6, horizon=8, rng=0)
+    generated = sample_trajectories(
+        world, uniform_policy(world), n_trajectories=4, horizon=8, rng=1
+    )
+    model = trajectory_model(world, expert, generated, beta=1.0, prior="uniform", prior_scale=2.0)
+    return world, expert, generated, model
+
+
+def test_trajectory_kernel_matches_the_numpy_likelihood(trajectory_small):
+    from pm_birl.likelihoods.trajectory import trajectory_counts, trajectory_log_likelihood
+
+    world, expert, generated, _ = trajectory_small
+    mdp = world.mdp
+    ce, _ = trajectory_counts(mdp, expert)
+    cg, _ = trajectory_counts(mdp, generated)
+    index, value = pwk.trajectory_data(ce, cg)
+    assert index.shape == (2, 1 + value.shape[1])
+    assert tuple(index[:, 0]) == (6, 4)
+    assert value.shape[1] == np.count_nonzero(ce) + np.count_nonzero(cg)
+    rng = np.random.default_rng(12)
+    code = pwk.LIKELIHOOD_CODES["trajectory"]
+    for _ in range(20):
+        w = rng.normal(scale=2.0, size=2)
+        beta = float(rng.uniform(0.2, 5.0))
+        Q = pm_birl.optimal_q(mdp, w)  # -inf at unavailable pairs: never read by the kernel
+        ours = pwk.log_likelihood(code, Q, beta, index, value, mdp.action_mask)
+        ref = trajectory_log_likelihood(mdp, w, expert, generated, beta=beta).sum()
+        assert ours == pytest.approx(ref, abs=1e-10, rel=0)
+    # far in the tails, where a trajectory's probability underflows, it stays finite
+    Q = pm_birl.optimal_q(mdp, np.array([40.0, -40.0]))
+    ours = pwk.log_likelihood(code, Q, 50.0, index, value, mdp.action_mask)
+    ref = trajectory_log_likelihood(mdp, [40.0, -40.0], expert, generated, beta=50.0).sum()
+    assert np.isfinite(ours) and ours == pytest.approx(ref, rel=1e-12)
+
+
+def test_trajectory_step_logp_matches_the_model(trajectory_small):
+    """The walk's log posterior differs from model.compile_logp by a constant only."""
+    _, _, _, model = trajectory_small
+    with model:
+        step = PolicyWalk(delta=0.1, n_steps=1, rng=0)  # runs the construction-time check
+    logp = model.compile_logp(jacobian=False)
+    rng = np.random.default_rng(4)
+    ours, theirs = [], []
+    for _ in range(6):
+        w = rng.integers(-15, 16, size=2) * 0.1
+        value = np.log(w + 2.0) - np.log(2.0 - w)
+        ours.append(step._logpost(w, pm_birl.optimal_q(model_spec(model).world, w), 1.0))
+        theirs.append(float(logp({"w_interval__": value})))
+    d = np.asarray(ours) - np.asarray(theirs)
+    np.testing.assert_allclose(d, d[0], atol=1e-9)
+
+
+def test_trajectory_logp_check_catches_a_stale_generated_set(trajectory_small):
+    """A step built before set_generated no longer matches; a fresh one does."""
+    from pm_birl.fitting.trajectory import sample_trajectories
+    from pm_birl.likelihoods.trajectory import set_generated, trajectory_model
+    from pm_birl.planning import uniform_policy
+
+    world, expert, generated, _ = trajectory_small
+    model = trajectory_model(world, expert, generated, beta=1.0, prior="uniform", prior_scale=2.0)
+    more = sample_trajectories(world, uniform_policy(world), n_trajectories=7, horizon=8, rng=9)
+    with model:
+        step = PolicyWalk(delta=0.1, n_steps=1)
+        set_generated(model, more)
+        with pytest.raises(ParameterError, match="does not match"):
+            step._check_logp(model, model.initial_point())
+        PolicyWalk(delta=0.1, n_steps=1)  # reads the new set: the check passes
+
+
+def _trajectory_lattice_posterior(world, expert, generated, *, delta, scale, beta):
+    from pm_birl.likelihoods.trajectory import trajectory_log_likelihood
+
+    n = int(np.floor(scale / delta + 1e-9))
+    grid = np.arange(-n, n + 1) * delta
+    lp = np.full((grid.size, grid.size), -np.inf)
+    for i, a in enumerate(grid):
+        for j, b in enumerate(grid):
+            if max(abs(a), abs(b)) < scale:
+                w = [a, b]
+                lp[i, j] = trajectory_log_likelihood(world, w, expert, generated, beta=beta).sum()
+    p = np.exp(lp - lp.max())
+    return grid, p / p.sum()
+
+
+def test_trajectory_posterior_matches_the_exact_lattice_posterior(trajectory_small):
+    world, expert, generated, model = trajectory_small
+    delta = 0.1
+    grid, p = _trajectory_lattice_posterior(
+        world, expert, generated, delta=delta, scale=2.0, beta=1.0
+    )
+    with model:
+        idata = pm.sample(
+            1500,
+            tune=100,
+            step=PolicyWalk(delta=delta, n_steps=20),
+            chains=4,
+            cores=1,
+            random_seed=3,
+            progressbar=False,
+            compute_convergence_checks=False,
+        )
+    post = idata["posterior"]
+    w = post["w"]
+    # the identified direction, d = w[0] - w[1], on the lattice d = m * delta
+    post["d"] = w.isel(feature=0) - w.isel(feature=1)
+    d_grid = np.arange(-(grid.size - 1), grid.size) * delta
+    offsets = np.subtract.outer(np.arange(grid.size), np.arange(grid.size))
+    d_pmf = np.bincount((offsets + grid.size - 1).ravel(), weights=p.ravel())
+    marg = {"w0": p.sum(axis=1), "w1": p.sum(axis=0), "d": d_pmf}
+    grids = {"w0": grid, "w1": grid, "d": d_grid}
+    draws = {"w0": w.isel(feature=0), "w1": w.isel(feature=1), "d": post["d"]}
+    mcse_mean = az.mcse(idata, var_names=["w", "d"], method="mean")
+    mcse = {
+        "w0": float(mcse_mean["w"].values[0]),
+        "w1": float(mcse_mean["w"].values[1]),
+        "d": float(mcse_mean["d"].values),
+    }
+    for key in ("w0", "w1", "d"):
+        exact = float(np.dot(grids[key], marg[key]))
+        mean = float(draws[key].mean())
+        assert abs(mean - exact) <= 4 * mcse[key], (key, mean, exact, mcse[key])
+    for q in (0.05, 0.5, 0.95):
+        mcse_q = az.mcse(idata, var_names=["d"], method="quantile", prob=q)["d"].values
+        est = float(draws["d"].quantile(q))
+        exact = _discrete_quantile(d_grid, d_pmf, q)
+        assert abs(est - exact) <= 4 * float(mcse_q) + delta, (q, est, exact)
+    # the data identify d: its posterior (sd 0.134 exactly) is far narrower than under the
+    # flat prior (sd 1.15), and the draws reproduce its width
+    sd_exact = float(np.sqrt(np.dot(d_grid**2, d_pmf) - np.dot(d_grid, d_pmf) ** 2))
+    assert sd_exact < 0.5 * np.sqrt(2 * 4.0 / 12.0), sd_exact
+    assert float(draws["d"].std()) == pytest.approx(sd_exact, rel=0.15)
+
+
+def test_a_preference_spec_is_refused():
+    """Only the Boltzmann and trajectory likelihoods are functions of Q* the walk knows."""
+    from pm_birl.likelihoods.spec import ModelSpec, attach_spec
+
+    with pm.Model() as model:
+        pm.Uniform("w", -1.0, 1.0, shape=2)
+    attach_spec(model, ModelSpec(likelihood="preference", world=None, prior="uniform"))
+    with model, pytest.raises(ParameterError, match=r"'preference' likelihood.*'trajectory'"):
+        PolicyWalk(delta=0.1)

@@ -160,3 +160,35 @@ def test_nuts_iterations_use_the_posterior_mean():
     assert not res.idata["posterior"].attrs.get("point_estimate", False)
     h = res.history
     assert (h["log_likelihood"] > h["log_likelihood_before_fit"]).all()
+
+
+def test_policy_walk_iterations_record_a_complete_history():
+    """fit_trajectory_birl(method="policy_walk") on a 4x4 grid with 2 features, via fit()."""
+    world = pm_birl.GridWorld(size=4, n_features=2, slip=0.1, seed=0)
+    expert = pm_birl.demonstrate(world, [1.0, -1.0], n_trajectories=4, horizon=6, rng=0)
+    res = fit_trajectory_birl(
+        world, expert, iterations=3, n_initial=2, method="policy_walk", prior="uniform",
+        prior_scale=2.0, delta=0.1, rmax=2.0, n_steps=10, draws=200, tune=20, chains=2,
+        cores=1, random_seed=5,
+    )  # fmt: skip
+    h = res.history
+    assert h.sizes["iteration"] == 3 and h.attrs["method"] == "policy_walk"
+    np.testing.assert_array_equal(h["n_generated"].values, [2, 3, 4])
+    for name in ("w", "log_likelihood", "log_likelihood_before_fit", "expert_agreement"):
+        assert np.isfinite(h[name].values).all(), name
+    assert "converged" not in h  # a MAP-only record
+    assert res.generated.n_trajectories == 4
+    post = res.idata["posterior"]
+    assert post["w"].shape == (2, 200, 2)
+    assert post.attrs["method"] == "policy_walk" and not post.attrs["point_estimate"]
+    # the fitted reward is the posterior mean of lattice draws inside the box
+    np.testing.assert_allclose(res.w, post["w"].mean(("chain", "draw")).values)
+    w = post["w"].values
+    np.testing.assert_allclose(w / 0.1, np.rint(w / 0.1), atol=1e-9)
+    assert np.abs(w).max() < 2.0
+    assert "accept_rate" in res.idata["sample_stats"]
+    assert "log_likelihood" in res.idata.children
+    # the data favour the expert's direction, w[0] > w[1], at every iteration
+    assert (h["w"].values[:, 0] > h["w"].values[:, 1]).all()
+    # the last model's generated set is the one its final step was built on
+    assert model_spec(res.model).data["generated_counts"].shape[0] == 4
