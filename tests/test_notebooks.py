@@ -55,6 +55,18 @@ assert set(results) == {"nevd", "policy_accuracy", "centred_cosine", "elpd_loo",
                         "ppc_fraction_reproduced", "converged"}
 _result.update({k: (bool(v) if isinstance(v, bool) else float(v)) for k, v in results.items()})
 """,
+    "03_method_comparison.ipynb": """
+import xarray as _xr
+_methods = ["BIRL + NUTS", "BIRL + PolicyWalk", "AVRIL", "B-REX", "trajectory-sample"]
+assert list(fits) == _methods and list(scores.index) == _methods
+for _name, _idata in fits.items():
+    assert isinstance(_idata, _xr.DataTree), _name
+    assert _idata["posterior"]["w"].dims == ("chain", "draw", "feature"), _name
+assert fits["BIRL + PolicyWalk"]["posterior"].sizes["draw"] == 5 * DRAWS
+assert ((scores["nEVD"] >= 0) & (scores["nEVD"] <= 1)).all()
+assert (scores["seconds"] > 0).all()
+_result["nevd"] = {k: float(v) for k, v in scores["nEVD"].items()}
+""",
 }
 
 
@@ -122,3 +134,5 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
         assert 0.0 <= result["nevd"]
         assert -1.0 <= result["centred_cosine"] <= 1.0
         assert 0.0 <= result["ppc_fraction_reproduced"] <= 1.0
+    if path.name == "03_method_comparison.ipynb":
+        assert len(result["nevd"]) == 5

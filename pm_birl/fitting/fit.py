@@ -127,8 +127,23 @@ def _fit_policy_walk(model, random_seed, progressbar, kwargs):
         return pm.sample(step=step, random_seed=random_seed, progressbar=progressbar, **kwargs)
 
 
+def _finite_start(model: pm.Model) -> bool:
+    """Whether the log posterior and its gradient are finite at the model's initial point."""
+    logp = model.compile_logp(jacobian=True)
+    dlogp = model.compile_dlogp(jacobian=True)
+    point = model.initial_point()
+    return bool(np.isfinite(logp(point)) and np.all(np.isfinite(dlogp(point))))
+
+
 def _fit_map(model, random_seed, progressbar, kwargs):
-    kwargs.setdefault("jitter", False)  # PyMC 6.4 warns unless the choice is explicit
+    if "jitter" not in kwargs and "start" not in kwargs:
+        # PyMC 6.4 warns unless the choice is explicit. Start at the initial point, unless
+        # the posterior or its gradient is not finite there (the unit gauge of the
+        # preference model at w_raw = 0, where w is undefined): then at a point jittered
+        # with random_seed.
+        kwargs["jitter"] = not _finite_start(model)
+        if kwargs["jitter"]:
+            logger.info("the log posterior is not finite at the initial point: jittering it")
     idata = pm.find_MAP(
         model=model,
         random_seed=random_seed,
@@ -236,15 +251,17 @@ def fit(
     ----------
     model : pm.Model
         A model from a pm_birl builder (``boltzmann_model``, ``preference_model``, ...).
-        ``"policy_walk"`` and ``"avril"`` need a Boltzmann model (they read its
-        :class:`~pm_birl.likelihoods.spec.ModelSpec`).
+        ``"avril"`` needs a Boltzmann model and ``"policy_walk"`` a Boltzmann or
+        trajectory-sample model (they read its :class:`~pm_birl.likelihoods.spec.ModelSpec`).
     method : {"nuts", "policy_walk", "map", "advi", "avril"}, default "nuts"
         * ``"nuts"``: :func:`pymc.sample` with ``nuts_sampler="nutpie"`` (unless given)
           and PyMC's own convergence checks off; ``kwargs`` go to ``pm.sample``.
         * ``"policy_walk"``: ``pm.sample(step=PolicyWalk(...))``; the keywords of
           :class:`~pm_birl.fitting.policy_walk.PolicyWalk` in ``kwargs`` (``delta``,
           ``rmax``, ``n_steps``, ...) go to it, the rest to ``pm.sample``.
-        * ``"map"``: :func:`pymc.find_MAP` (L-BFGS-B, ``jitter=False`` unless given);
+        * ``"map"``: :func:`pymc.find_MAP` (L-BFGS-B) from the initial point, or from a point
+          jittered with ``random_seed`` where the log posterior or its gradient is not
+          finite there (e.g. ``normalize="unit"`` at ``w_raw = 0``; ``jitter=`` overrides);
           one draw, ``posterior.attrs["point_estimate"] = True``.
         * ``"advi"``: ``pm.fit(n, method="advi")`` (``n`` default :data:`ADVI_N`) then
           ``approx.sample(n_draws)`` (``n_draws`` default :data:`ADVI_DRAWS`); other

@@ -284,3 +284,17 @@ def test_recovery_over_ten_seeds_on_the_8x8_grid(capsys):
     assert np.median(cos) >= 0.95 and cos.min() >= 0.9
     assert nevd.max() <= 0.1
     assert div.sum() == 0
+
+
+def test_map_starts_off_the_origin_in_the_unit_gauge():
+    from pm_birl.likelihoods.preferences import preference_model
+    from pm_birl.preferences import rank_by_return, rollouts
+
+    world = pm_birl.GridWorld(size=4, n_features=2, seed=0)
+    w = np.array([1.0, -1.0])
+    trajs = rollouts(world, w, n_trajectories=6, horizon=8, beta=[None, 0.5], rng=0)
+    model = preference_model(world, rank_by_return(trajs, w, world), normalize="unit")
+    assert np.all(model.initial_point()["w_raw"] == 0.0)  # where w is undefined
+    result = pm_birl.fit(model, method="map", random_seed=1)  # so it starts jittered
+    w_map = result.idata["posterior"]["w"].values[0, 0]
+    np.testing.assert_allclose(w_map, [2**-0.5, -(2**-0.5)], atol=1e-3)
