@@ -340,9 +340,13 @@ class NavigationResult:
     seconds: float
 
     @property
-    def closest(self) -> str:
-        """The compared behaviour whose metrics are nearest the learned policy's."""
-        return min(self.distances, key=self.distances.__getitem__)
+    def closest(self) -> str | None:
+        """The compared behaviour whose metrics are nearest the learned policy's.
+
+        None when every distance is infinite (the learned policy never reaches the goal).
+        """
+        best = min(self.distances, key=self.distances.__getitem__)
+        return best if math.isfinite(self.distances[best]) else None
 
     @property
     def matches(self) -> bool:

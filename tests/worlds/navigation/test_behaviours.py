@@ -1,0 +1,217 @@
+"""Behaviour weights, scenes, experts and behaviour metrics of navigation behaviours."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pm_birl.errors import ParameterError, WorldError
+from pm_birl.worlds.navigation.behaviours import (
+    BEHAVIOURS,
+    METRIC_NAMES,
+    behaviour_scene,
+    behaviour_weights,
+    behaviours_for,
+    demonstration_paths,
+    expert_demonstrations,
+    expert_policy,
+    metric_distances,
+    metrics_table,
+    path_metrics,
+    policy_metrics,
+)
+from pm_birl.worlds.navigation.builder import build_navigation_graph
+from pm_birl.worlds.navigation.experiment import SCENE_FEATURES
+from pm_birl.worlds.navigation.presets import corridor
+
+LOBBY = SCENE_FEATURES["lobby"]
+
+
+def test_behaviour_weights_are_negated_paper_costs_plus_time():
+    np.testing.assert_allclose(behaviour_weights("polite", LOBBY), [-2.0, -1.35, -0.002, -0.1])
+    np.testing.assert_allclose(behaviour_weights("rude", LOBBY, time_cost=0.0), [0, 0, -0.5, 0])
+    w = behaviour_weights("merge", SCENE_FEATURES["corridor"], time_cost=0.25)
+    np.testing.assert_allclose(w, [-0.0001, -12.75, -0.0023, -0.25])
+
+
+def test_behaviour_weights_bad_input():
+    with pytest.raises(ParameterError, match="`behaviour` must be one of"):
+        behaviour_weights("shy", LOBBY)
+    with pytest.raises(ParameterError, match="lacks"):
+        behaviour_weights("polite", SCENE_FEATURES["corridor"])
+    with pytest.raises(ParameterError, match="`time_cost` must be a finite number >= 0"):
+        behaviour_weights("rude", LOBBY, time_cost=-1.0)
+    with pytest.raises(ParameterError, match="needs a 'time' feature"):
+        behaviour_weights("rude", ("relation", "social", "goal_deviation"), time_cost=0.1)
+
+
+def test_behaviours_for_each_scene():
+    assert behaviours_for(LOBBY) == ("polite", "sociable", "rude")
+    assert behaviours_for(SCENE_FEATURES["corridor"]) == ("merge", "no_merge")
+    assert behaviours_for(SCENE_FEATURES["airport"]) == BEHAVIOURS
+
+
+@pytest.mark.parametrize("name", ["lobby", "corridor", "airport"])
+def test_behaviour_scene_is_static_and_has_the_declared_features(name):
+    sc = behaviour_scene(name, rng=3, crossing_pair=name == "lobby")
+    assert not sc.moving
+    assert sc.feature_names == SCENE_FEATURES[name]
+
+
+def test_lobby_crossing_pair_straddles_the_straight_line():
+    with_pair = behaviour_scene("lobby", rng=0)
+    without = behaviour_scene("lobby", rng=0, crossing_pair=False)
+    assert len(with_pair.people) == len(without.people) + 2
+    a, b = with_pair.relations[-1]
+    np.testing.assert_allclose(with_pair.people.positions[[a, b]], [[5.0, 4.4], [5.0, 5.6]])
+    # the straight line from start to goal cuts the pair's segment in the middle
+    straight = np.column_stack([np.linspace(1, 9, 81), np.full(81, 5.0), np.zeros(81)])
+    m = path_metrics(with_pair, straight, 0.1)
+    assert m["group_time"] > 0
+    assert m["min_distance"] <= 0.6 + 1e-9
+
+
+def test_behaviour_scene_bad_input():
+    with pytest.raises(ParameterError, match="`scene` must be one of"):
+        behaviour_scene("mall", rng=0)
+    with pytest.raises(ParameterError, match="`crossing_pair` must be True or False"):
+        behaviour_scene("lobby", rng=0, crossing_pair=1)
+
+
+def test_path_metrics_by_hand():
+    sc = behaviour_scene("lobby", rng=0)
+    # 2 m along y = 5 ending at x = 4.6, just in front of the crossing pair's segment
+    path = np.column_stack([np.linspace(2.6, 4.6, 21), np.full(21, 5.0), np.zeros(21)])
+    m = path_metrics(sc, path, 0.1)
+    assert set(m) == set(METRIC_NAMES)
+    assert m["path_length"] == pytest.approx(2.0)
+    assert m["time_to_goal"] == pytest.approx(2.0)
+    d = np.hypot(*(path[:, None, :2] - sc.people.positions[None]).transpose(2, 0, 1))
+    assert m["min_distance"] == pytest.approx(d.min())
+    assert math.isnan(m["flow_alignment"])  # the lobby has no flow
+    single = path_metrics(sc, path[:1], 0.1)
+    assert single["path_length"] == 0 and single["time_to_goal"] == 0
+    assert single["intrusion_time"] == 0 and single["group_time"] == 0
+
+
+def test_flow_alignment_with_and_against_the_flow():
+    sc = corridor(rng=0, moving=False)
+    along = np.column_stack([np.linspace(1, 8, 50), np.full(50, 3.75), np.zeros(50)])
+    against = along.copy()
+    against[:, 2] = np.pi
+    assert path_metrics(sc, along, 0.1)["flow_alignment"] == pytest.approx(1.0)
+    assert path_metrics(sc, against, 0.1)["flow_alignment"] == pytest.approx(-1.0)
+    upper = along.copy()
+    upper[:, 1] = 6.5  # the upper lane is outside the flow region
+    assert math.isnan(path_metrics(sc, upper, 0.1)["flow_alignment"])
+
+
+def test_path_metrics_bad_input():
+    sc = behaviour_scene("lobby", rng=0)
+    with pytest.raises(ParameterError, match="`path` must be a finite"):
+        path_metrics(sc, np.zeros((4, 2)), 0.1)
+    with pytest.raises(ParameterError, match="`dt` must be a finite number > 0"):
+        path_metrics(sc, np.zeros((4, 3)), 0.0)
+    with pytest.raises(WorldError, match="static scene"):
+        path_metrics(corridor(rng=0, moving=True), np.zeros((4, 3)) + [1, 6.5, 0], 0.1)
+
+
+def test_metric_distances_scale_by_spread_and_skip_constant_metrics():
+    rows = {
+        "a": dict.fromkeys(METRIC_NAMES, 0.0) | {"path_length": 10.0, "flow_alignment": np.nan},
+        "b": dict.fromkeys(METRIC_NAMES, 0.0) | {"path_length": 20.0, "flow_alignment": np.nan},
+    }
+    rows["b"]["min_distance"] = 2.0
+    experts = metrics_table(rows)
+    assert isinstance(experts, pd.DataFrame) and list(experts.columns) == list(METRIC_NAMES)
+    x = dict(rows["a"]) | {"path_length": 12.5, "min_distance": 0.5}
+    d = metric_distances(x, experts)
+    # two metrics vary: path_length (spread 10) and min_distance (spread 2)
+    assert d["a"] == pytest.approx(math.sqrt((0.25**2 + 0.25**2) / 2))
+    assert d["b"] == pytest.approx(math.sqrt((0.75**2 + 0.75**2) / 2))
+    assert metric_distances(x | {"path_length": np.nan}, experts) == {
+        "a": math.inf,
+        "b": math.inf,
+    }
+
+
+def test_metric_distances_bad_input():
+    one = metrics_table({"a": dict.fromkeys(METRIC_NAMES, 1.0)})
+    with pytest.raises(ParameterError, match="at least two rows"):
+        metric_distances(dict.fromkeys(METRIC_NAMES, 1.0), one)
+    same = metrics_table(
+        {"a": dict.fromkeys(METRIC_NAMES, 1.0), "b": dict.fromkeys(METRIC_NAMES, 1.0)}
+    )
+    with pytest.raises(ParameterError, match="no behaviour metric differs"):
+        metric_distances(dict.fromkeys(METRIC_NAMES, 1.0), same)
+
+
+@pytest.fixture(scope="module")
+def nav():
+    return build_navigation_graph(
+        behaviour_scene("lobby", rng=0), rng=1, max_vertices=70, n_initial=40
+    )
+
+
+def test_expert_policy_rows(nav):
+    w = behaviour_weights("sociable", nav.feature_names)
+    pol = expert_policy(nav, w, rationality=5.0)
+    live = ~nav.mdp.terminal
+    np.testing.assert_allclose(pol[live].sum(axis=1), 1.0)
+    assert (pol[~nav.mdp.action_mask] == 0).all()
+    greedy = expert_policy(nav, w, rationality=None)
+    assert set(np.unique(greedy)) <= {0.0, 1.0}
+    with pytest.raises(ParameterError, match="`rationality` must be None"):
+        expert_policy(nav, w, rationality=0.0)
+
+
+def test_expert_demonstrations_reach_the_goal_and_differ_by_behaviour(nav):
+    paths = {}
+    for b in ("polite", "rude"):
+        w = behaviour_weights(b, nav.feature_names)
+        demos = expert_demonstrations(nav, w, n_demonstrations=4, rationality=20.0, rng=0)
+        assert demos.n_trajectories == 4
+        assert (
+            demos.states[np.r_[True, np.diff(demos.trajectory) != 0]] == nav.start_vertex
+        ).all()
+        shown = demonstration_paths(nav, demos, horizon=100)
+        assert all(ok for _, ok in shown)
+        for p, _ in shown:
+            assert np.hypot(*(p[-1, :2] - nav.scene.goal)) <= nav.scene.goal_radius + 1e-6
+        paths[b] = policy_metrics(nav, w)[0]
+    # polite keeps further from people than rude, and takes longer
+    assert paths["polite"]["min_distance"] > paths["rude"]["min_distance"]
+    assert paths["polite"]["time_to_goal"] > paths["rude"]["time_to_goal"]
+
+
+def test_expert_demonstrations_bad_input(nav):
+    w = behaviour_weights("rude", nav.feature_names)
+    with pytest.raises(ParameterError, match="`n_demonstrations` must be an integer >= 1"):
+        expert_demonstrations(nav, w, n_demonstrations=0, rationality=1.0, rng=0)
+    with pytest.raises(ParameterError, match="`horizon` must be an integer >= 1"):
+        expert_demonstrations(nav, w, n_demonstrations=1, rationality=1.0, horizon=0, rng=0)
+    with pytest.raises(ParameterError, match="`rng` must be"):
+        expert_demonstrations(nav, w, n_demonstrations=1, rationality=1.0, rng=None)
+
+
+def test_policy_metrics_of_a_looping_policy_are_nan(nav):
+    m, path = policy_metrics(nav, np.zeros(nav.mdp.n_features))  # all ties: slot 0 loops
+    if path is None:
+        assert all(math.isnan(v) for v in m.values())
+    else:  # ties happened to lead to the goal
+        assert m["time_to_goal"] > 0
+
+
+@pytest.mark.parametrize("name", ["lobby", "corridor", "airport"])
+def test_preset_graphs_are_small_and_reach_the_goal(name):
+    from pm_birl.worlds.navigation.experiment import NavigationExperiment
+
+    exp = NavigationExperiment(scene=name, behaviour="rude" if name != "corridor" else "merge")
+    sc = behaviour_scene(name, rng=0, crossing_pair=exp.crossing_pair)
+    nav = build_navigation_graph(sc, rng=0, **exp.graph_kwargs())
+    assert nav.n_states <= 300
+    w = exp.generating_weights
+    m, path = policy_metrics(nav, w)
+    assert path is not None
+    assert np.hypot(*(path[-1, :2] - sc.goal)) <= sc.goal_radius + 1e-6

@@ -1,0 +1,180 @@
+"""NavigationExperiment: validation, cards, a run's result, and the behaviour recovery."""
+
+import json
+import math
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pm_birl.cards import CardError
+from pm_birl.errors import ParameterError
+from pm_birl.worlds.navigation.experiment import (
+    NavigationExperiment,
+    experiment_from_tables,
+    run_navigation_experiment,
+)
+
+MODELS = Path(__file__).resolve().parents[3] / "models"
+CASES = (("polite", "lobby"), ("sociable", "lobby"), ("rude", "lobby"), ("merge", "corridor"))
+
+
+def test_defaults_and_to_dict_round_trip():
+    exp = NavigationExperiment()
+    assert exp.behaviour == "polite" and exp.scene == "lobby" and exp.crossing_pair is True
+    assert NavigationExperiment(scene="corridor", behaviour="merge").crossing_pair is False
+    d = exp.to_dict()
+    json.dumps(d)
+    assert NavigationExperiment(**d) == exp
+    assert exp.compared_behaviours == ("polite", "sociable", "rude")
+    np.testing.assert_allclose(exp.generating_weights, [-2.0, -1.35, -0.002, -0.1])
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("behaviour", "shy", "`behaviour` must be one of"),
+        ("scene", "mall", "`scene` must be one of"),
+        ("seed", -1, "`seed` must be an integer >= 0"),
+        ("seed", 1.0, "`seed` must be an integer >= 0"),
+        ("max_vertices", 301, r"`max_vertices` must be an integer in \[3, 300\]"),
+        ("max_vertices", 2, r"`max_vertices` must be an integer in \[3, 300\]"),
+        ("connection_radius", 0.0, "`connection_radius` must be a finite number > 0"),
+        ("discount", 1.0, r"`discount` must be a number in \[0, 1\)"),
+        ("n_demonstrations", 0, "`n_demonstrations` must be an integer >= 1"),
+        ("expert_beta", -2.0, "`expert_beta` must be None"),
+        ("beta", math.nan, "`beta` must be a finite number > 0"),
+        ("prior", "flat", "`prior` must be one of"),
+        ("iterations", 0, "`iterations` must be an integer >= 1"),
+        ("method", "sgd", "`method` must be one of"),
+        ("time_cost", -0.1, "`time_cost` must be a finite number >= 0"),
+        ("crossing_pair", "yes", "`crossing_pair` must be None"),
+    ],
+)
+def test_bad_fields_are_named(field, value, match):
+    with pytest.raises(ParameterError, match=match) as info:
+        NavigationExperiment(**{field: value})
+    assert repr(value) in str(info.value)
+
+
+def test_behaviour_must_fit_the_scene():
+    with pytest.raises(ParameterError, match="weighs features the scene 'corridor' lacks"):
+        NavigationExperiment(behaviour="polite", scene="corridor")
+    with pytest.raises(ParameterError, match="`crossing_pair` = True needs scene 'lobby'"):
+        NavigationExperiment(behaviour="merge", scene="corridor", crossing_pair=True)
+    NavigationExperiment(behaviour="merge", scene="airport")
+
+
+@pytest.mark.parametrize(("behaviour", "scene"), CASES)
+def test_cards_map_onto_the_experiment(behaviour, scene):
+    path = MODELS / f"nav-{behaviour}.toml"
+    tables = tomllib.loads(path.read_text())
+    exp = experiment_from_tables(tables, source=path.name)
+    assert exp == NavigationExperiment(behaviour=behaviour, scene=scene)
+
+
+def _tables():
+    return tomllib.loads((MODELS / "nav-polite.toml").read_text())
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (lambda t: t.update(sampler={"draws": 1}), r"\[sampler\]"),
+        (lambda t: t["world"].update(size=8), "world.size = 8"),
+        (lambda t: t["world"].update(kind="gridworld"), "world.kind = 'gridworld'"),
+        (lambda t: t["world"].pop("kind"), "world.kind is required"),
+        (lambda t: t["model"].update(likelihood="boltzmann"), "model.likelihood = 'boltzmann'"),
+        (lambda t: t["world"].update(max_vertices=1000), r"world.max_vertices = 1000.*\[3, 300\]"),
+        (lambda t: t["behaviour"].update(name="shy"), "behaviour.name = 'shy'"),
+        (lambda t: t["fit"].update(iterations=2.0), "fit.iterations = 2.0"),
+        (lambda t: t["demonstrations"].update(expert="human"), "demonstrations.expert = 'human'"),
+        (lambda t: t["demonstrations"].update(expert="optimal"), "demonstrations.expert_beta"),
+        (lambda t: t["world"].update(scene="corridor"), "behaviour.name = 'polite'"),
+    ],
+)
+def test_bad_cards_raise_card_error(edit, match):
+    tables = _tables()
+    edit(tables)
+    with pytest.raises(CardError, match=match) as info:
+        experiment_from_tables(tables, source="nav-polite.toml")
+    assert "nav-polite.toml" in str(info.value)
+
+
+def test_optimal_expert_card():
+    tables = _tables()
+    del tables["demonstrations"]["expert_beta"]
+    tables["demonstrations"]["expert"] = "optimal"
+    assert experiment_from_tables(tables, source="x.toml").expert_beta is None
+
+
+def test_run_rejects_non_experiments():
+    with pytest.raises(ParameterError, match="`exp` must be a NavigationExperiment"):
+        run_navigation_experiment({"behaviour": "polite"})
+
+
+@pytest.fixture(scope="module")
+def small_result():
+    exp = NavigationExperiment(
+        behaviour="rude", seed=0, max_vertices=60, n_initial=30, iterations=3,
+        n_demonstrations=4,
+    )  # fmt: skip
+    return run_navigation_experiment(exp)
+
+
+def test_result_to_dict_and_plot(small_result, tmp_path):
+    r = small_result
+    d = r.to_dict()
+    json.dumps(d)
+    for key in ("cosine", "n_vertices", "n_edges", "seconds", "w_true", "w_learned", "metrics"):
+        assert key in d
+    assert d["n_vertices"] == r.graph.n_states <= 60
+    assert set(d["metrics"]) == {"learned", "demonstrated", "polite", "sociable", "rude"}
+    assert set(r.distances) == {"polite", "sociable", "rude"}
+    assert -1.0 <= r.cosine <= 1.0
+    assert r.seconds >= r.fit_seconds > 0
+    assert r.fit.history.sizes["iteration"] == 3
+    out = r.plot(tmp_path / "nav.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_same_seed_same_result(small_result):
+    again = run_navigation_experiment(small_result.experiment)
+    np.testing.assert_allclose(again.w_learned, small_result.w_learned)
+    other = run_navigation_experiment(replace(small_result.experiment, seed=1))
+    assert other.graph.n_states != small_result.graph.n_states or not np.allclose(
+        other.graph.poses, small_result.graph.poses
+    )
+
+
+# --- recovery: the behaviours learned are the demonstrated ones -----------------------------
+#: Seed of the fast smoke test per behaviour. Not every seed recovers every behaviour (see
+#: the 5-seed table in docs/behaviours.md: polite fails on seeds 0, 1, 3, merge on seeds 2, 3,
+#: when the MAP puts the time cost at exactly 0 and the learned policy circles); these are
+#: seeds that do, so the smoke test guards the pipeline. The 5-seed medians are the
+#: requirement (slow test below).
+SMOKE_SEED = {"polite": 2, "sociable": 0, "rude": 0, "merge": 0}
+
+
+@pytest.mark.parametrize(("behaviour", "scene"), CASES)
+def test_behaviour_recovered_single_seed(behaviour, scene):
+    r = run_navigation_experiment(
+        NavigationExperiment(behaviour=behaviour, scene=scene, seed=SMOKE_SEED[behaviour])
+    )
+    assert r.cosine >= 0.8, (r.w_true, r.w_learned)
+    assert r.matches, r.distances
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("behaviour", "scene"), CASES)
+def test_behaviour_recovered_median_over_5_seeds(behaviour, scene):
+    runs = [
+        run_navigation_experiment(NavigationExperiment(behaviour=behaviour, scene=scene, seed=s))
+        for s in range(5)
+    ]
+    assert np.median([r.cosine for r in runs]) >= 0.8, [r.cosine for r in runs]
+    med = {b: np.median([r.distances[b] for r in runs]) for b in runs[0].distances}
+    own = med.pop(behaviour)
+    assert all(own < d for d in med.values()), (own, med)
