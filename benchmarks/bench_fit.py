@@ -1,4 +1,4 @@
-"""Time per fit of each pm_birl.fit method on the 8x8 grid world, for K = 2, 4 and 8 features.
+"""Time per fit of each BIRL method on the 8x8 grid world, for K = 2, 4 and 8 features.
 
 Run from the repository root::
 
@@ -8,7 +8,11 @@ Run from the repository root::
 Task: ``GridWorld(size=8, n_features=K, slip=0.1, discount=0.95, seed=0)``, ``w_true ~ N(0, 1)``
 (seed 0), ``demonstrate(world, w_true, rng=0)`` (optimal expert, 100% state coverage) and
 ``boltzmann_model(world, demos, beta=5.0)`` (``prior="uniform", prior_scale=3`` for
-PolicyWalk, whose lattice needs a bounded box). Each fit runs twice in this process: the
+PolicyWalk, whose lattice needs a bounded box). ``brex`` is B-REX: 20 rollouts of 20 steps
+by Boltzmann actors of rationalities 0.2, 1, 5 and 50, ranked by true return,
+``preference_model(beta=1)`` and NUTS; ``trajectory`` is
+``fit_trajectory_birl(iterations=10)`` (MAP) from 10 expert rollouts of 20 steps. Each fit
+runs twice in this process: the
 first time includes compilation (PyTensor/numba, nutpie), the second is the warm cost.
 Times are wall-clock seconds of ``pm_birl.fit`` (log-likelihood included), ratios are
 against NUTS at the same K, and the normalized EVD of the posterior mean is printed too.
@@ -17,7 +21,7 @@ against NUTS at the same K, and the normalized EVD of the posterior mean is prin
 from __future__ import annotations
 
 import argparse
-import importlib.util
+import time
 
 import numpy as np
 
@@ -31,6 +35,8 @@ SETTINGS = {
     "map": {},
     "advi": dict(n=20000, n_draws=1000),
     "avril": {},
+    "brex": dict(draws=1000, tune=1000, chains=4, cores=2),
+    "trajectory": dict(iterations=10),
 }
 
 
@@ -42,27 +48,39 @@ def _task(k: int, *, uniform: bool):
     return world, w, pm_birl.boltzmann_model(world, demos, beta=5.0, **prior)
 
 
+def _fit(k: int, method: str, seed: int):
+    """One fit, timed from building the data and model: (world, w_true, posterior mean)."""
+    world, w, model = _task(k, uniform=method == "policy_walk")
+    if method == "brex":
+        rolled = pm_birl.rollouts(
+            world, w, n_trajectories=20, horizon=20, beta=[0.2, 1.0, 5.0, 50.0], rng=0
+        )
+        model = pm_birl.preference_model(world, pm_birl.rank_by_return(rolled, w, world))
+        res = fit(model, method="nuts", random_seed=seed, **SETTINGS[method])
+        return world, w, res.w_mean()
+    if method == "trajectory":
+        expert = pm_birl.demonstrate(world, w, n_trajectories=10, horizon=20, rng=0)
+        res = pm_birl.fit_trajectory_birl(world, expert, random_seed=seed, **SETTINGS[method])
+        return world, w, res.w
+    res = fit(model, method=method, random_seed=seed, **SETTINGS[method])
+    return world, w, res.w_mean()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--k", type=int, nargs="+", default=[2, 4, 8])
-    ap.add_argument("--methods", nargs="+", default=list(SETTINGS))
+    ap.add_argument("--methods", nargs="+", choices=list(SETTINGS), default=list(SETTINGS))
     args = ap.parse_args()
     methods = [m for m in args.methods if m in SETTINGS]
-    if (
-        "policy_walk" in methods
-        and importlib.util.find_spec("pm_birl.fitting.policy_walk") is None
-    ):
-        print("policy_walk: pm_birl.fitting.policy_walk is not in this checkout; skipped")
-        methods.remove("policy_walk")
     rows = []
     for k in args.k:
         for method in methods:
-            world, w, model = _task(k, uniform=method == "policy_walk")
             times = []
             for rep in range(2):
-                res = fit(model, method=method, random_seed=rep, **SETTINGS[method])
-                times.append(res.seconds)
-            nevd = normalized_evd(world, w, res.w_mean())
+                t0 = time.perf_counter()
+                world, w, w_hat = _fit(k, method, rep)
+                times.append(time.perf_counter() - t0)
+            nevd = normalized_evd(world, w, w_hat)
             rows.append((k, method, times[0], times[1], nevd))
             print(f"K={k} {method:<12} first {times[0]:8.2f} s  warm {times[1]:8.2f} s  "
                   f"nEVD {nevd:.4f}", flush=True)  # fmt: skip
