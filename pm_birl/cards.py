@@ -1,12 +1,16 @@
 """Model cards: an experiment written down as a TOML file.
 
-A card fixes every setting of a :class:`~pm_birl.experiments.GridworldExperiment` and
-where its picture goes; ``pm-birl fit CARD`` runs one. The tables and keys (every key is
-optional unless marked *required*; an absent key takes the
-:class:`~pm_birl.experiments.GridworldExperiment` default shown):
+A card fixes every setting of an experiment and where its picture goes; ``pm-birl fit
+CARD`` runs one. A card with ``[world] kind = "navigation"`` describes a
+:class:`~pm_birl.worlds.navigation.experiment.NavigationExperiment` (learning a navigation
+behaviour on a controller graph; its tables are those of
+:func:`~pm_birl.worlds.navigation.experiment.experiment_from_tables`, plus ``[output]
+png``). Every other card describes a :class:`~pm_birl.experiments.GridworldExperiment`;
+its tables and keys (every key is optional unless marked *required*; an absent key takes
+the :class:`~pm_birl.experiments.GridworldExperiment` default shown):
 
 ``[world]``
-    ``kind`` (*required*, ``"gridworld"``), ``size`` (int >= 2, 8), ``n_features``
+    ``kind`` (*required*, ``"gridworld"`` or ``"navigation"``), ``size`` (int >= 2, 8), ``n_features``
     (int >= 1, 4), ``slip`` (number in [0, 1), 0.1), ``discount`` (number in [0, 1),
     0.95), ``seed`` (int >= 0, 0).
 ``[demonstrations]``
@@ -66,6 +70,7 @@ from typing import Any
 
 from pm_birl.errors import ParameterError, PMBirlError
 from pm_birl.experiments import FIELDS, LIKELIHOODS, GridworldExperiment
+from pm_birl.worlds.navigation.experiment import NavigationExperiment, experiment_from_tables
 
 __all__ = [
     "CardError",
@@ -77,8 +82,10 @@ __all__ = [
     "dump_card",
 ]
 
-#: Supported ``world.kind`` values.
-WORLD_KINDS = ("gridworld",)
+#: Supported ``world.kind`` values: ``"navigation"`` cards are read by
+#: :func:`pm_birl.worlds.navigation.experiment.experiment_from_tables` (see
+#: ``docs/behaviours.md`` and ``models/nav-*.toml``).
+WORLD_KINDS = ("gridworld", "navigation")
 
 
 class CardError(PMBirlError):
@@ -145,15 +152,15 @@ class Card:
     ----------
     path : pathlib.Path
         The card file.
-    experiment : GridworldExperiment
-        The experiment it describes.
+    experiment : GridworldExperiment or NavigationExperiment
+        The experiment it describes (a navigation experiment for ``kind = "navigation"``).
     png : pathlib.Path or None
         ``[output] png``, as written (relative paths are relative to the current
         directory when the picture is written); None when absent.
     """
 
     path: Path
-    experiment: GridworldExperiment
+    experiment: GridworldExperiment | NavigationExperiment
     png: Path | None = None
 
 
@@ -260,6 +267,9 @@ def read_card(path: str | PathLike[str]) -> Card:
     path = Path(os.fspath(path))
     src = str(path)
     data = _read_toml(path)
+    world = data.get("world")
+    if isinstance(world, dict) and world.get("kind") == "navigation":
+        return _navigation_card(path, data)
 
     for name, table in data.items():
         if name not in _TABLES:
@@ -340,17 +350,40 @@ def read_card(path: str | PathLike[str]) -> Card:
     except ParameterError as exc:  # settings that only conflict with each other
         raise CardError(f"{src}: {exc}") from None
 
+    return Card(path=path, experiment=experiment, png=_output_png(src, data.get("output", {})))
+
+
+def _output_png(src: str, output: dict) -> Path | None:
+    for key in output:
+        if key != "png":
+            raise CardError(
+                f"{src}: unknown key output.{key} = {_shown(output[key])}: the keys of "
+                "[output] are png"
+            )
+    if "png" not in output:
+        return None
+    value = output["png"]
+    if not isinstance(value, str) or not value.strip():
+        raise _fail(src, "output", "png", value, "a non-empty string (a file path)")
+    return Path(value)
+
+
+def _navigation_card(path: Path, data: dict[str, Any]) -> Card:
+    """A ``kind = "navigation"`` card: its ``[output]`` here, the rest by the navigation
+    experiment's own reader."""
+    src = str(path)
     output = data.get("output", {})
-    png = None
-    if "png" in output:
-        value = output["png"]
-        if not isinstance(value, str) or not value.strip():
-            raise _fail(src, "output", "png", value, "a non-empty string (a file path)")
-        png = Path(value)
-    return Card(path=path, experiment=experiment, png=png)
+    if not isinstance(output, dict):
+        raise CardError(
+            f"{src}: output = {_shown(output)} ({_type_name(output)}) is not allowed: "
+            "expected the table [output]"
+        )
+    png = _output_png(src, output)
+    tables = {name: table for name, table in data.items() if name != "output"}
+    return Card(path=path, experiment=experiment_from_tables(tables, source=src), png=png)
 
 
-def load_card(path: str | PathLike[str]) -> GridworldExperiment:
+def load_card(path: str | PathLike[str]) -> GridworldExperiment | NavigationExperiment:
     """The experiment of a model card; :func:`read_card` for the output options too.
 
     Parameters
@@ -359,7 +392,7 @@ def load_card(path: str | PathLike[str]) -> GridworldExperiment:
 
     Returns
     -------
-    GridworldExperiment
+    GridworldExperiment or NavigationExperiment
 
     Raises
     ------

@@ -15,7 +15,13 @@ model card (:mod:`pm_birl.cards`). Both print the ArviZ summary of ``w``, the
 convergence :class:`~pm_birl.Diagnosis` and the recovery metrics, write the reward
 heatmap PNG (``demo``: ``pm-birl-demo.png`` in the current directory; ``fit``: the
 card's ``[output] png``, if any; ``--png`` overrides both) and, with ``--json``, the
-figures of :meth:`~pm_birl.experiments.ExperimentResult.to_dict`. ``--progress`` shows
+figures of :meth:`~pm_birl.experiments.ExperimentResult.to_dict`. A navigation card
+(``models/nav-*.toml``) builds the scene's controller graph, learns the behaviour with the
+trajectory-sample likelihood and prints the generating and learned weights, the behaviour
+metrics and the cosine; its ``--json`` holds
+:meth:`~pm_birl.worlds.navigation.experiment.NavigationResult.to_dict` (``cosine``,
+``n_vertices``, ``n_edges``, ``seconds``, ...) and its PNG the scene, the graph and the
+paths. ``--progress`` shows
 the sampler's progress bar and ``-v`` logs pm_birl's progress to stderr; convergence
 failures are logged as a warning either way.
 
@@ -108,6 +114,33 @@ def _report(result, *, json_path: Path | None, png_path: Path | None) -> None:
         print(f"wrote {json_path}")
 
 
+def _report_navigation(result, *, json_path: Path | None, png_path: Path | None) -> None:
+    exp = result.experiment
+    print(f"Learned {exp.behaviour!r} on the {exp.scene} scene:")
+    names = list(exp.feature_names)
+    width = max(len(n) for n in names)
+    print(f"  {'feature':<{width}}  {'generating':>10}  {'learned':>10}")
+    for name, a, b in zip(names, result.w_true, result.w_learned, strict=True):
+        print(f"  {name:<{width}}  {a:>10.4f}  {b:>10.4f}")
+    print()
+    print("Behaviour metrics (learned policy, its expert, and each behaviour's expert):")
+    print(result.metrics.to_string(float_format=lambda x: f"{x:.3f}"))
+    print()
+    distances = ", ".join(f"{b} {d:.3f}" for b, d in result.distances.items())
+    print(f"  {'cosine':<16} {result.cosine:.4f}")
+    print(f"  {'closest expert':<16} {result.closest} (distances: {distances})")
+    print(f"  {'graph':<16} {result.n_vertices} vertices, {result.n_edges} edges")
+    print(
+        f"  {'seconds':<16} {result.seconds:.1f} (graph {result.build_seconds:.1f}, "
+        f"fit {result.fit_seconds:.1f})"
+    )
+    if png_path is not None:
+        print(f"wrote {result.plot(png_path)}")
+    if json_path is not None:
+        json_path.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+        print(f"wrote {json_path}")
+
+
 def _run(args: argparse.Namespace) -> int:
     import matplotlib
 
@@ -115,6 +148,10 @@ def _run(args: argparse.Namespace) -> int:
 
     from pm_birl.cards import read_card
     from pm_birl.experiments import GridworldExperiment, run_experiment
+    from pm_birl.worlds.navigation.experiment import (
+        NavigationExperiment,
+        run_navigation_experiment,
+    )
 
     if args.command == "demo":
         exp = GridworldExperiment(
@@ -135,9 +172,13 @@ def _run(args: argparse.Namespace) -> int:
         for f in dataclasses.fields(exp)
         if getattr(exp, f.name) != f.default
     )
-    print(f"pm-birl {args.command}: GridworldExperiment({shown})", flush=True)
-    result = run_experiment(exp, progressbar=args.progress)
-    _report(result, json_path=args.json, png_path=png)
+    print(f"pm-birl {args.command}: {type(exp).__name__}({shown})", flush=True)
+    if isinstance(exp, NavigationExperiment):
+        result = run_navigation_experiment(exp)
+        _report_navigation(result, json_path=args.json, png_path=png)
+    else:
+        result = run_experiment(exp, progressbar=args.progress)
+        _report(result, json_path=args.json, png_path=png)
     return 0
 
 

@@ -290,3 +290,27 @@ def test_method_of_another_likelihood_is_refused(tmp_path):
     text = _replace(text, 'likelihood = "boltzmann"', 'likelihood = "preference"')
     with pytest.raises(CardError, match="`method` = 'avril' does not fit"):
         read_card(_write(tmp_path, text + '\n[fit]\nmethod = "avril"\n'))
+
+
+# --- navigation cards -------------------------------------------------------------------
+NAV_CARDS = sorted((ROOT / "models").glob("nav-*.toml"))
+
+
+def test_navigation_cards_read_as_navigation_experiments():
+    from pm_birl.worlds.navigation.experiment import NavigationExperiment
+
+    assert {p.stem for p in NAV_CARDS} >= {"nav-polite", "nav-sociable", "nav-rude", "nav-merge"}
+    for path in NAV_CARDS:
+        card = read_card(path)
+        assert isinstance(card.experiment, NavigationExperiment), path
+        assert card.experiment.behaviour == path.stem.removeprefix("nav-").replace("-", "_")
+        assert load_card(path) == card.experiment
+
+
+def test_navigation_card_output_table(tmp_path):
+    text = NAV_CARDS[0].read_text() + '\n[output]\npng = "out/nav.png"\n'
+    assert read_card(_write(tmp_path, text)).png == Path("out/nav.png")
+    with pytest.raises(CardError, match=r"unknown key output\.jpg"):
+        read_card(_write(tmp_path, NAV_CARDS[0].read_text() + '\n[output]\njpg = "a"\n'))
+    with pytest.raises(CardError, match=r"output\.png = 3"):
+        read_card(_write(tmp_path, NAV_CARDS[0].read_text() + "\n[output]\npng = 3\n"))

@@ -114,3 +114,55 @@ def test_version(capsys):
 def test_usage_errors_return_2(argv, capsys):
     assert main(argv) == 2
     assert "usage: pm-birl" in capsys.readouterr().err
+
+
+NAV_CARD = """
+[world]
+kind = "navigation"
+scene = "lobby"
+seed = 0
+max_vertices = 60
+connection_radius = 2.2
+
+[behaviour]
+name = "rude"
+
+[demonstrations]
+n_demonstrations = 4
+
+[model]
+likelihood = "trajectory"
+
+[fit]
+iterations = 2
+
+[output]
+png = "nav.png"
+"""
+
+
+def test_fit_navigation_card(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    card = tmp_path / "nav.toml"
+    card.write_text(NAV_CARD)
+    out = tmp_path / "nav.json"
+    assert main(["fit", str(card), "--json", str(out)]) == 0
+    figures = json.loads(out.read_text())
+    for key in ("cosine", "n_vertices", "n_edges", "seconds"):
+        assert isinstance(figures[key], int | float), key
+    assert 3 <= figures["n_vertices"] <= 60 and figures["n_edges"] > 0
+    assert -1.0 <= figures["cosine"] <= 1.0
+    assert figures["experiment"]["behaviour"] == "rude"
+    assert (tmp_path / "nav.png").read_bytes()[:8] == PNG_SIGNATURE
+    printed = capsys.readouterr().out
+    assert "NavigationExperiment(" in printed and "Behaviour metrics" in printed
+    assert "goal_deviation" in printed
+
+
+def test_bad_navigation_card_is_one_line(tmp_path, capsys):
+    card = tmp_path / "nav.toml"
+    card.write_text(NAV_CARD.replace('name = "rude"', 'name = "shy"'))
+    assert main(["fit", str(card)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("pm-birl: error: ") and "behaviour.name" in err and "shy" in err
+    assert len(err.splitlines()) == 1
