@@ -23,6 +23,9 @@ SMALL_SIZES = {
     "PM_BIRL_NB_DRAWS": "100",
     "PM_BIRL_NB_TUNE": "100",
     "PM_BIRL_NB_CHAINS": "2",
+    "PM_BIRL_NB_SEEDS": "1",  # 02: seeds per behaviour
+    "PM_BIRL_NB_MAX_VERTICES": "60",  # 02: controller-graph size
+    "PM_BIRL_NB_ITERATIONS": "2",  # 02: rounds of the trajectory fit
 }
 
 #: Marker in front of the JSON line printed by the appended check cell.
@@ -54,6 +57,14 @@ assert diagnosis.n_chains == CHAINS and diagnosis.n_draws == DRAWS
 assert set(results) == {"nevd", "policy_accuracy", "centred_cosine", "elpd_loo",
                         "ppc_fraction_reproduced", "converged"}
 _result.update({k: (bool(v) if isinstance(v, bool) else float(v)) for k, v in results.items()})
+""",
+    "02_navigation_behaviours.ipynb": """
+assert len(runs) == len(CASES) * SEEDS
+assert list(table.columns[:4]) == ["behaviour", "seed", "cosine", "closest"]
+assert (table["n_vertices"] <= MAX_VERTICES).all()
+assert all(-1.0 <= c <= 1.0 for c in results["median_cosine"].values())
+assert set(results["matched"]) == {b for b, _ in CASES}
+_result["n_runs"] = len(runs)
 """,
     "03_method_comparison.ipynb": """
 import xarray as _xr
@@ -134,5 +145,7 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
         assert 0.0 <= result["nevd"]
         assert -1.0 <= result["centred_cosine"] <= 1.0
         assert 0.0 <= result["ppc_fraction_reproduced"] <= 1.0
+    if path.name == "02_navigation_behaviours.ipynb":
+        assert result["n_runs"] == 4  # polite, sociable, rude, merge at one seed
     if path.name == "03_method_comparison.ipynb":
         assert len(result["nevd"]) == 5
