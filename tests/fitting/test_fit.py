@@ -1,7 +1,5 @@
 """pm_birl.fit: dispatch, the FitResult form of every method, the MAP flag, bad input."""
 
-import importlib.util
-
 import matplotlib
 
 matplotlib.use("Agg")
@@ -90,10 +88,6 @@ def test_nuts_is_diagnosed(world, model):
     assert not res.point_estimate
 
 
-@pytest.mark.skipif(
-    importlib.util.find_spec("pm_birl.fitting.policy_walk") is None,
-    reason="pm_birl.fitting.policy_walk is not in this checkout",
-)
 def test_policy_walk_dispatch_splits_step_and_sample_kwargs(world):
     demos = pm_birl.demonstrate(world, W_TRUE, rng=0)
     model = pm_birl.boltzmann_model(world, demos, beta=5.0, prior="uniform", prior_scale=2.0)
@@ -108,11 +102,6 @@ def test_policy_walk_dispatch_splits_step_and_sample_kwargs(world):
     np.testing.assert_allclose(w / 0.1, np.round(w / 0.1), atol=1e-9)  # on the delta lattice
 
 
-@pytest.mark.skipif(
-    importlib.util.find_spec("pm_birl.likelihoods.preferences") is None
-    or importlib.util.find_spec("pm_birl.preferences") is None,
-    reason="the preference model is not in this checkout",
-)
 @pytest.mark.parametrize("normalize", [None, "unit"])
 def test_find_map_works_on_the_preference_model(world, normalize):
     from pm_birl.likelihoods.preferences import preference_model
@@ -127,15 +116,27 @@ def test_find_map_works_on_the_preference_model(world, normalize):
         if returns[i] != returns[j]
     ]
     model = preference_model(world, Preferences(world, demos, pairs), normalize=normalize)
-    # the unit gauge's w = w_raw / ||w_raw|| is undefined at the default start w_raw = 0,
-    # so that model needs a jittered (or explicit) initial point
-    kwargs = {"jitter": True, "random_seed": 0} if normalize == "unit" else {}
-    res = fit(model, method="map", **kwargs)
+    # the unit gauge's w = w_raw / ||w_raw|| is undefined at the default start w_raw = 0:
+    # fit starts from a point jittered with the seed there
+    res = fit(model, method="map", random_seed=0)
     post = res.idata["posterior"]
     assert post["w"].shape == (1, 1, 2) and res.point_estimate
     assert "log_likelihood" in res.idata.children
     w = res.w_mean()
     assert w[0] > w[1]  # the truth prefers f0 to f1
+
+
+def test_find_map_works_on_the_trajectory_model(world):
+    from pm_birl.fitting.trajectory import sample_trajectories
+    from pm_birl.likelihoods.trajectory import trajectory_model
+
+    expert = pm_birl.demonstrate(world, W_TRUE, n_trajectories=4, horizon=6, rng=3)
+    uniform = pm_birl.planning.uniform_policy(world)
+    generated = sample_trajectories(world, uniform, n_trajectories=4, horizon=6, rng=4)
+    res = fit(trajectory_model(world, expert, generated), method="map", random_seed=0)
+    assert res.point_estimate and res.idata["posterior"]["w"].shape == (1, 1, 2)
+    assert "log_likelihood" in res.idata.children
+    assert res.w_mean()[0] > res.w_mean()[1]
 
 
 def test_unknown_method_lists_the_valid_ones(model):
