@@ -189,19 +189,22 @@ def _expert_agreement(mdp: CompiledMDP, w, expert: Demonstrations) -> float:
 class _MAP:
     """``-logp`` and its gradient over the model's value variables, compiled once.
 
+    With ``jacobian=True`` the log density of the unconstrained value variables (the
+    log posterior plus the log-Jacobian of each transform) is maximised instead.
+
     The generated counts are shared variables, so ``pm.set_data`` changes what these
     functions compute without recompiling them.
     """
 
-    def __init__(self, model: pm.Model, options: dict):
+    def __init__(self, model: pm.Model, options: dict, *, jacobian: bool = False):
         self.model = model
         self.value_vars = list(model.value_vars)
         point = model.initial_point()
         self.shapes = [np.shape(point[v.name]) for v in self.value_vars]
         self.sizes = [int(np.prod(s)) for s in self.shapes]
         self.x0 = np.concatenate([np.ravel(point[v.name]) for v in self.value_vars])
-        logp = model.logp(jacobian=False)
-        dlogp = model.dlogp(jacobian=False)
+        logp = model.logp(jacobian=jacobian)
+        dlogp = model.dlogp(jacobian=jacobian)
         self.fn = pytensor.function(self.value_vars, [logp, dlogp])
         rvs = model.free_RVs
         self.constrained = pytensor.function(
@@ -295,6 +298,7 @@ def fit_trajectory_birl(
     generator_beta: float | None = None,
     start_states: str = "expert",
     cache: bool = True,
+    jacobian: bool = False,
     random_seed: int | np.random.Generator | None = None,
     progressbar: bool = False,
     **fit_kwargs,
@@ -341,6 +345,14 @@ def fit_trajectory_birl(
         are compared from the same places), or from the world's ``start_states``.
     cache : bool
         Use the Op's per-thread policy cache.
+    jacobian : bool
+        ``"map"`` only: maximise the density of the *unconstrained* values, that is the log
+        posterior plus the log-Jacobian of each variable's transform (``False``, the
+        default, maximises the log posterior itself). For a weight bounded by its prior
+        (``w <= 0`` under a truncated normal, transform ``x = log(-w)``) the Jacobian
+        term ``log(-w)`` goes to ``-inf`` at the bound, so the optimum is interior where
+        the posterior's own mode sits on the bound. Variables without a transform are
+        unaffected.
     random_seed : int or Generator, optional
         Seeds the rollouts and each iteration's sampler.
     progressbar : bool
@@ -368,8 +380,9 @@ def fit_trajectory_birl(
     ------
     ParameterError
         For ``iterations`` or ``n_initial`` < 1, a bad ``horizon``, unknown ``method``,
-        ``generator``, ``start_states`` or MAP option, a bad ``beta``, or a method that
-        needs :mod:`pm_birl.fitting.fit` when it is absent.
+        ``generator``, ``start_states`` or MAP option, a non-bool ``jacobian`` or
+        ``jacobian=True`` with a method other than ``"map"``, a bad ``beta``, or a method
+        that needs :mod:`pm_birl.fitting.fit` when it is absent.
     DemonstrationError
         For invalid expert trajectories.
     """
@@ -389,6 +402,13 @@ def fit_trajectory_birl(
         raise ParameterError("`generator_beta` applies to generator='boltzmann' only")
     if start_states not in ("expert", "world"):
         raise ParameterError(f"`start_states` must be 'expert' or 'world', got {start_states!r}")
+    if not isinstance(jacobian, bool | np.bool_):
+        raise ParameterError(f"`jacobian` must be True or False, got {jacobian!r}")
+    if jacobian and method != "map":
+        raise ParameterError(
+            f"`jacobian`=True applies to method='map' only, got method={method!r}; "
+            "the samplers always use the Jacobian"
+        )
     check_trajectories(mdp, expert, name="expert")
     order = np.argsort(expert.trajectory, kind="stable")
     ids = expert.trajectory[order]
@@ -420,7 +440,7 @@ def fit_trajectory_birl(
         world, expert, generated, beta=beta, prior=prior, prior_scale=prior_scale, cache=cache
     )
     fixed_beta = None if "beta" in model.named_vars and model["beta"] in model.free_RVs else beta
-    solver = _MAP(model, dict(fit_kwargs)) if method == "map" else None
+    solver = _MAP(model, dict(fit_kwargs), jacobian=bool(jacobian)) if method == "map" else None
     x = solver.x0 if solver is not None else None
 
     rows: dict[str, list] = {k: [] for k in (
