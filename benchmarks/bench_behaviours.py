@@ -30,7 +30,7 @@ def main() -> None:
     t_all = time.perf_counter()
     print(
         f"{'behaviour':<9} {'scene':<8} {'seed':>4} {'S':>4} {'edges':>5} {'build s':>7} "
-        f"{'fit s':>6} {'total s':>7} {'cosine':>6}  closest   distances"
+        f"{'fit s':>6} {'total s':>7} {'cosine':>6} jac reach closest   distances"
     )
     summary = {}
     for behaviour, scene in CASES:
@@ -44,7 +44,8 @@ def main() -> None:
             print(
                 f"{behaviour:<9} {scene:<8} {seed:>4} {r.n_vertices:>4} {r.n_edges:>5} "
                 f"{r.build_seconds:>7.1f} {r.fit_seconds:>6.1f} {r.seconds:>7.1f} "
-                f"{r.cosine:>6.3f}  {r.closest:<9} {dist}",
+                f"{r.cosine:>6.3f} {'yes' if r.jacobian else 'no':>3} "
+                f"{'yes' if r.learned_path is not None else 'no':>5} {r.closest!s:<9} {dist}",
                 flush=True,
             )
             rows.append(r)
@@ -53,12 +54,14 @@ def main() -> None:
     for behaviour, rows in summary.items():
         cos = np.median([r.cosine for r in rows])
         matched = sum(r.matches for r in rows)
+        reached = sum(r.learned_path is not None for r in rows)
         names = list(rows[0].distances)
         med = {b: np.median([r.distances[b] for r in rows]) for b in names}
         own = med[behaviour]
         others = min(v for b, v in med.items() if b != behaviour)
         print(
             f"{behaviour:<9} median cosine {cos:.3f}  matched {matched}/{len(rows)}  "
+            f"reached {reached}/{len(rows)}  "
             f"median distance own {own:.2f} vs nearest other {others:.2f}  "
             f"median fit {np.median([r.fit_seconds for r in rows]):.1f} s"
         )

@@ -24,6 +24,9 @@ The prior ``"cost"`` (the default) is ``w_k = -c_k`` with ``c_k ~ HalfNormal(pri
 or duration, and every behaviour of the paper weighs them as costs. With a prior that
 allows positive weights, a weight on ``goal_deviation`` or ``time`` can turn positive and
 the learned policy then circles instead of reaching the goal (see ``docs/behaviours.md``).
+The MAP of the cost prior can sit on ``w_k = 0``; ``map_jacobian="best"`` (the default)
+also fits the mode in the unconstrained space (with the Jacobian, interior) and keeps the
+fit whose learned policy reaches the goal and agrees more with the expert.
 """
 
 from __future__ import annotations
@@ -74,6 +77,8 @@ logger = logging.getLogger(__name__)
 PRIORS: tuple[str, ...] = ("cost", "normal", "laplace", "uniform")
 #: Fit methods of each iteration of :func:`~pm_birl.fitting.trajectory.fit_trajectory_birl`.
 FIT_METHODS: tuple[str, ...] = ("map", "nuts", "advi", "policy_walk")
+#: When the MAP includes the prior's log-Jacobian (``NavigationExperiment.map_jacobian``).
+MAP_JACOBIAN: tuple[str, ...] = ("best", "if_looping", "never", "always")
 #: The features of each scene preset (those of ``presets.lobby``, ``corridor``, ``airport``).
 SCENE_FEATURES: dict[str, tuple[str, ...]] = {
     "lobby": ("relation", "social", "goal_deviation", "time"),
@@ -138,6 +143,7 @@ CHECKS: dict[str, _Check] = {
     "iterations": _int_range(1),
     "method": _choice(FIT_METHODS),
     "n_uniform": _int_range(1),
+    "map_jacobian": _choice(MAP_JACOBIAN),
 }
 
 
@@ -205,6 +211,16 @@ class NavigationExperiment:
         How each iteration fits.
     n_uniform : int, default 5
         Trajectories of the uniform random policy generated before the first fit.
+    map_jacobian : {"best", "if_looping", "never", "always"}, default "best"
+        With ``method="map"``: whether the MAP includes the log-Jacobian of the prior's
+        transform (``fit_trajectory_birl(jacobian=True)``, the mode in the unconstrained
+        space, interior for the ``"cost"`` prior). ``"best"`` fits both ways from the same
+        seed and keeps the fit whose learned policy reaches the goal, then the one whose
+        greedy policy agrees with more expert actions (``expert_agreement``, ties to the
+        fit without the Jacobian); ``"if_looping"`` refits with the Jacobian only when the
+        learned policy never reaches the goal. ``"always"`` pulls zero costs (rude's
+        social weights) off 0; ``"never"`` leaves time costs on 0, where looping ties
+        arriving (``docs/behaviours.md``). Ignored by the other methods.
 
     Raises
     ------
@@ -231,6 +247,7 @@ class NavigationExperiment:
     iterations: int = 10
     method: str = "map"
     n_uniform: int = 5
+    map_jacobian: str = "best"
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -338,6 +355,7 @@ class NavigationResult:
     build_seconds: float
     fit_seconds: float
     seconds: float
+    jacobian: bool = False
 
     @property
     def closest(self) -> str | None:
@@ -388,6 +406,7 @@ class NavigationResult:
             "matches": self.matches,
             "reached_fraction": float(self.reached_fraction),
             "learned_reaches_goal": self.learned_path is not None,
+            "jacobian": bool(self.jacobian),
         }
 
     def plot(self, path: str | PathLike[str]) -> Path:
@@ -443,6 +462,12 @@ def _prior(exp: NavigationExperiment):
     return pm.Truncated.dist(pm.Normal.dist(0.0, exp.prior_scale), upper=0.0, shape=K)
 
 
+def _score(run) -> tuple[bool, float]:
+    """Rank two fits: a learned policy that reaches the goal, then expert agreement."""
+    fit, _, _, path = run
+    return path is not None, float(fit.history["expert_agreement"].values[-1])
+
+
 def run_navigation_experiment(exp: NavigationExperiment) -> NavigationResult:
     """Build the scene and graph, demonstrate, fit and score (see the module notes).
 
@@ -484,20 +509,38 @@ def run_navigation_experiment(exp: NavigationExperiment) -> NavigationResult:
         rng=np.random.default_rng(s_demo),
     )
     t1 = time.perf_counter()
-    fit = fit_trajectory_birl(
-        nav,
-        demos,
-        iterations=exp.iterations,
-        method=exp.method,
-        n_initial=exp.n_uniform,
-        beta=exp.beta,
-        prior=_prior(exp),
-        prior_scale=exp.prior_scale,
-        random_seed=np.random.default_rng(s_fit),
-    )
+
+    def run_fit(jacobian: bool):
+        fit = fit_trajectory_birl(
+            nav,
+            demos,
+            iterations=exp.iterations,
+            method=exp.method,
+            n_initial=exp.n_uniform,
+            beta=exp.beta,
+            prior=_prior(exp),
+            prior_scale=exp.prior_scale,
+            jacobian=jacobian,
+            random_seed=np.random.default_rng(s_fit),
+        )
+        w = np.asarray(fit.w, dtype=np.float64)
+        return fit, w, *policy_metrics(nav, w)
+
+    jacobian = exp.method == "map" and exp.map_jacobian == "always"
+    fit, w, learned, learned_path = run_fit(jacobian)
+    if exp.method == "map" and exp.map_jacobian == "best":
+        other = run_fit(True)
+        if _score(other) > _score((fit, w, learned, learned_path)):
+            jacobian = True
+            fit, w, learned, learned_path = other
+    if learned_path is None and exp.method == "map" and exp.map_jacobian == "if_looping":
+        logger.info(
+            "%s on %s (seed %d): the MAP's policy loops (w=%s); refitting with the Jacobian",
+            exp.behaviour, exp.scene, exp.seed, np.array2string(w, precision=3),
+        )  # fmt: skip
+        jacobian = True
+        fit, w, learned, learned_path = run_fit(True)
     fit_seconds = time.perf_counter() - t1
-    w = np.asarray(fit.w, dtype=np.float64)
-    learned, learned_path = policy_metrics(nav, w)
     rows = {"learned": learned}
     shown = demonstration_paths(nav, demos, horizon=exp.horizon)
     arrived = [path_metrics(scene, p, nav.dt) for p, ok in shown if ok]
@@ -528,6 +571,7 @@ def run_navigation_experiment(exp: NavigationExperiment) -> NavigationResult:
         build_seconds=build_seconds,
         fit_seconds=fit_seconds,
         seconds=time.perf_counter() - t0,
+        jacobian=jacobian,
     )
     logger.info(
         "%s on %s (seed %d): cosine %.3f, closest %s, %d vertices, %.1f s",
@@ -564,7 +608,12 @@ CARD_TABLES: dict[str, dict[str, str | None]] = {
         "prior": "prior",
         "prior_scale": "prior_scale",
     },
-    "fit": {"method": "method", "iterations": "iterations", "n_uniform": "n_uniform"},
+    "fit": {
+        "method": "method",
+        "iterations": "iterations",
+        "n_uniform": "n_uniform",
+        "map_jacobian": "map_jacobian",
+    },
 }
 _REQUIRED = {("world", "kind"): "navigation", ("model", "likelihood"): "trajectory"}
 _EXPERTS = ("boltzmann", "optimal")
@@ -580,7 +629,7 @@ def experiment_from_tables(tables: Mapping[str, Any], *, source: str) -> Navigat
     ``[demonstrations]`` ``n_demonstrations``, ``expert`` (``"boltzmann"``, the default,
     or ``"optimal"``, which must not come with ``expert_beta``), ``expert_beta``,
     ``horizon``; ``[model]`` ``likelihood = "trajectory"`` (required), ``beta``, ``prior``,
-    ``prior_scale``; ``[fit]`` ``method``, ``iterations``, ``n_uniform``.
+    ``prior_scale``; ``[fit]`` ``method``, ``iterations``, ``n_uniform``, ``map_jacobian``.
 
     Parameters
     ----------

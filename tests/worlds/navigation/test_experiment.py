@@ -51,6 +51,7 @@ def test_defaults_and_to_dict_round_trip():
         ("method", "sgd", "`method` must be one of"),
         ("time_cost", -0.1, "`time_cost` must be a finite number >= 0"),
         ("crossing_pair", "yes", "`crossing_pair` must be None"),
+        ("map_jacobian", "sometimes", "`map_jacobian` must be one of"),
     ],
 )
 def test_bad_fields_are_named(field, value, match):
@@ -110,6 +111,55 @@ def test_optimal_expert_card():
     assert experiment_from_tables(tables, source="x.toml").expert_beta is None
 
 
+def _two_step_graph():
+    """0 -> {1, 2}; 1 -> {3, 0}; 2 -> 3 (slips to 5); 3 -> {5, 4}; 4 -> 5; 5 terminal."""
+    import pm_birl
+
+    S, A = 6, 2
+    P = np.zeros((S, A, S))
+    P[0, 0, 1] = P[0, 1, 2] = 1.0
+    P[1, 0, 3] = P[1, 1, 0] = 1.0
+    P[2, 0, [3, 5]] = [0.8, 0.2]
+    P[3, 0, 5] = P[3, 1, 4] = 1.0
+    P[4, 0, 5] = 1.0
+    feats = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]])
+    terminal = np.zeros(S, dtype=bool)
+    terminal[5] = True
+    return pm_birl.ControllerGraph.from_arrays(P, feats, 0.9, terminal=terminal)
+
+
+def test_trajectory_map_jacobian_takes_the_unconstrained_mode():
+    import pymc as pm
+
+    import pm_birl
+    from pm_birl.fitting.trajectory import fit_trajectory_birl
+
+    world = _two_step_graph()
+    expert = pm_birl.demonstrate(world, [-1.0, -0.2], n_trajectories=4, horizon=6, rng=3)
+
+    def fit(**extra):
+        prior = pm.Truncated.dist(pm.Normal.dist(0.0, 2.0), upper=0.0, shape=2)
+        kw = dict(iterations=3, n_initial=3, beta=1.0, prior=prior, random_seed=4)
+        return fit_trajectory_birl(world, expert, **(kw | extra))
+
+    fits = {jac: fit(jacobian=jac) for jac in (False, True)}
+    # without the Jacobian the mode of the posterior is on the bound w = 0 ...
+    assert fits[False].w[1] > -1e-4
+    # ... with it, the fit is the interior stationary point of logp + log|J| in x = log(-w)
+    w = fits[True].w
+    assert (w < -0.1).all()
+    model = fits[True].model
+    grad = model.compile_dlogp(jacobian=True)({"w_interval__": np.log(-w)})
+    np.testing.assert_allclose(grad, 0.0, atol=1e-3)
+    assert np.abs(model.compile_dlogp(jacobian=False)({"w_interval__": np.log(-w)})).max() > 0.5
+    # the default is unchanged, and the option is checked
+    np.testing.assert_allclose(fit().w, fits[False].w, atol=1e-6)
+    with pytest.raises(ParameterError, match="`jacobian` must be True or False, got 'yes'"):
+        fit(jacobian="yes")
+    with pytest.raises(ParameterError, match="applies to method='map' only"):
+        fit(jacobian=True, method="nuts", iterations=1)
+
+
 def test_run_rejects_non_experiments():
     with pytest.raises(ParameterError, match="`exp` must be a NavigationExperiment"):
         run_navigation_experiment({"behaviour": "polite"})
@@ -150,30 +200,26 @@ def test_same_seed_same_result(small_result):
 
 
 # --- recovery: the behaviours learned are the demonstrated ones -----------------------------
-#: Seed of the fast smoke test per behaviour. Not every seed recovers every behaviour (see
-#: the 5-seed table in docs/behaviours.md: polite fails on seeds 0, 1, 3, merge on seeds 2, 3,
-#: when the MAP puts the time cost at exactly 0 and the learned policy circles); these are
-#: seeds that do, so the smoke test guards the pipeline. The 5-seed medians are the
-#: requirement (slow test below).
-SMOKE_SEED = {"polite": 2, "sociable": 0, "rude": 0, "merge": 0}
-
-
 @pytest.mark.parametrize(("behaviour", "scene"), CASES)
-def test_behaviour_recovered_single_seed(behaviour, scene):
-    r = run_navigation_experiment(
-        NavigationExperiment(behaviour=behaviour, scene=scene, seed=SMOKE_SEED[behaviour])
-    )
+def test_behaviour_recovered_seed_0(behaviour, scene):
+    """Seed 0 for every behaviour (no hand-picked seeds): goal reached, own expert matched."""
+    r = run_navigation_experiment(NavigationExperiment(behaviour=behaviour, scene=scene))
+    assert r.learned_path is not None, r.w_learned
     assert r.cosine >= 0.8, (r.w_true, r.w_learned)
     assert r.matches, r.distances
+    assert r.to_dict()["jacobian"] == r.jacobian
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("behaviour", "scene"), CASES)
-def test_behaviour_recovered_median_over_5_seeds(behaviour, scene):
+def test_behaviour_recovered_over_5_seeds(behaviour, scene):
     runs = [
         run_navigation_experiment(NavigationExperiment(behaviour=behaviour, scene=scene, seed=s))
         for s in range(5)
     ]
+    assert all(r.learned_path is not None for r in runs), [r.w_learned for r in runs]
+    assert sum(r.matches for r in runs) >= 4, [r.distances for r in runs]
+    assert sum(r.cosine >= 0.8 for r in runs) >= 4, [r.cosine for r in runs]
     assert np.median([r.cosine for r in runs]) >= 0.8, [r.cosine for r in runs]
     med = {b: np.median([r.distances[b] for r in runs]) for b in runs[0].distances}
     own = med.pop(behaviour)
