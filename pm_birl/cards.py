@@ -10,8 +10,8 @@ its tables and keys (every key is optional unless marked *required*; an absent k
 the :class:`~pm_birl.experiments.GridworldExperiment` default shown):
 
 ``[world]``
-    ``kind`` (*required*, ``"gridworld"`` or ``"navigation"``), ``size`` (int >= 2, 8), ``n_features``
-    (int >= 1, 4), ``slip`` (number in [0, 1), 0.1), ``discount`` (number in [0, 1),
+    ``kind`` (*required*, ``"gridworld"`` or ``"navigation"``), ``size`` (int >= 2, 8),
+    ``n_features`` (int >= 1, 4), ``slip`` (number in [0, 1), 0.1), ``discount`` (number in [0, 1),
     0.95), ``seed`` (int >= 0, 0).
 ``[demonstrations]``
     Either ``coverage`` (number in (0, 1], 0.5: the fraction of states with one
@@ -379,8 +379,7 @@ def _navigation_card(path: Path, data: dict[str, Any]) -> Card:
             "expected the table [output]"
         )
     png = _output_png(src, output)
-    tables = {name: table for name, table in data.items() if name != "output"}
-    return Card(path=path, experiment=experiment_from_tables(tables, source=src), png=png)
+    return Card(path=path, experiment=experiment_from_tables(data, source=src), png=png)
 
 
 def load_card(path: str | PathLike[str]) -> GridworldExperiment | NavigationExperiment:

@@ -308,9 +308,14 @@ def test_navigation_cards_read_as_navigation_experiments():
 
 
 def test_navigation_card_output_table(tmp_path):
-    text = NAV_CARDS[0].read_text() + '\n[output]\npng = "out/nav.png"\n'
-    assert read_card(_write(tmp_path, text)).png == Path("out/nav.png")
+    base = NAV_CARDS[0].read_text()
+    assert read_card(NAV_CARDS[0]).png == Path(NAV_CARDS[0].stem + ".png")
+    head = base[: base.index("[output]")]
+    assert read_card(_write(tmp_path, head)).png is None
+    assert read_card(_write(tmp_path, head + '[output]\npng = "out/nav.png"\n')).png == Path(
+        "out/nav.png"
+    )
     with pytest.raises(CardError, match=r"unknown key output\.jpg"):
-        read_card(_write(tmp_path, NAV_CARDS[0].read_text() + '\n[output]\njpg = "a"\n'))
+        read_card(_write(tmp_path, head + '[output]\njpg = "a"\n'))
     with pytest.raises(CardError, match=r"output\.png = 3"):
-        read_card(_write(tmp_path, NAV_CARDS[0].read_text() + "\n[output]\npng = 3\n"))
+        read_card(_write(tmp_path, head + "[output]\npng = 3\n"))

@@ -421,14 +421,18 @@ class NavigationResult:
         -------
         pathlib.Path
         """
-        import matplotlib
-
-        matplotlib.use("Agg", force=False)
         import matplotlib.pyplot as plt
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         out = Path(path)
+        if not out.parent.is_dir():
+            raise ParameterError(
+                f"cannot write the PNG `path` = {str(out)!r}: directory "
+                f"{str(out.parent)!r} does not exist"
+            )
         fig, ax = plt.subplots(figsize=(7, 7))
         try:
+            FigureCanvasAgg(fig)  # render with Agg whatever the pyplot backend
             self.graph.plot(ax)
             for i, p in enumerate(self.demonstrated_paths):
                 ax.plot(
@@ -614,6 +618,9 @@ CARD_TABLES: dict[str, dict[str, str | None]] = {
         "n_uniform": "n_uniform",
         "map_jacobian": "map_jacobian",
     },
+    # where the picture goes: read (and checked) by pm_birl.cards.read_card, not a
+    # setting of the experiment
+    "output": {"png": None},
 }
 _REQUIRED = {("world", "kind"): "navigation", ("model", "likelihood"): "trajectory"}
 _EXPERTS = ("boltzmann", "optimal")
