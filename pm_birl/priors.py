@@ -31,6 +31,10 @@ def _is_dist(value) -> bool:
     )
 
 
+def _dims_tuple(dims: str | tuple[str, ...]) -> tuple[str, ...]:
+    return (dims,) if isinstance(dims, str) else tuple(dims)
+
+
 def weight_prior(
     name: str, prior, *, scale: float, n_features: int, dims: str = "feature"
 ) -> TensorVariable:
@@ -55,7 +59,9 @@ def weight_prior(
                 "one weight per feature, "
                 f"got shape {prior.type.shape}; use e.g. pm.Normal.dist(0, 1, shape={n_features})"
             )
-        return pm.modelcontext(None).register_rv(prior, name, dims=dims)
+        # dims as a tuple: PyMC 6.4 stores a bare string as given, and nutpie's
+        # compile_pymc_model then fails (IndexError) on such a variable
+        return pm.modelcontext(None).register_rv(prior, name, dims=_dims_tuple(dims))
     if not isinstance(prior, str) or prior.lower() not in PRIORS:
         raise ParameterError(
             f"`prior` must be one of {PRIORS} or an unnamed PyMC distribution "

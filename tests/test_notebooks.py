@@ -64,6 +64,8 @@ assert list(table.columns[:4]) == ["behaviour", "seed", "cosine", "closest"]
 assert (table["n_vertices"] <= MAX_VERTICES).all()
 assert all(-1.0 <= c <= 1.0 for c in results["median_cosine"].values())
 assert set(results["matched"]) == {b for b, _ in CASES}
+assert posterior.idata["posterior"].sizes["draw"] == DRAWS
+assert weights.shape[1] == 2
 _result["n_runs"] = len(runs)
 """,
     "03_method_comparison.ipynb": """

@@ -130,3 +130,18 @@ def test_a_non_scalar_rationality_prior_is_refused():
         with pytest.raises(ParameterError, match="scalar"):
             rationality(pm.Gamma.dist(2, 0.5, shape=2))
     assert model.free_RVs == []
+
+
+def test_custom_prior_compiles_with_nutpie():
+    # regression: registered with dims="feature" (a bare string), nutpie's
+    # compile_pymc_model raised IndexError for any custom prior
+    import nutpie
+
+    with pm.Model(coords={"feature": ["a", "b", "c"]}) as model:
+        prior = pm.Truncated.dist(pm.Normal.dist(0.0, 2.0), upper=0.0, shape=3)
+        w = weight_prior("w", prior, scale=1.0, n_features=3)
+        pm.Normal("y", w.sum(), 1.0, observed=np.array([-1.0]))
+    assert model.named_vars_to_dims["w"] == ("feature",)
+    compiled = nutpie.compile_pymc_model(model)
+    idata = nutpie.sample(compiled, draws=20, tune=20, chains=1, seed=0, progress_bar=False)
+    assert (idata.posterior["w"].values <= 0).all()
