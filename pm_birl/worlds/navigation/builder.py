@@ -50,7 +50,7 @@ from pm_birl.errors import DemonstrationError, ParameterError, WorldError
 from pm_birl.mdp import CompiledMDP
 from pm_birl.planning import policy_iteration
 from pm_birl.worlds.graph import ControllerGraph
-from pm_birl.worlds.navigation.controllers import POSQController
+from pm_birl.worlds.navigation.controllers import POSQController, _positive
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -427,15 +427,6 @@ def _int_at_least(name: str, value, lower: int) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lower:
         raise ParameterError(f"`{name}` must be an int >= {lower}, got {value!r}")
     return int(value)
-
-
-def _positive(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ParameterError(f"`{name}` must be a finite number > 0, got {value!r}")
-    v = float(value)
-    if not (math.isfinite(v) and v > 0):
-        raise ParameterError(f"`{name}` must be a finite number > 0, got {value!r}")
-    return v
 
 
 def _probability(name: str, value, *, open_low: bool = False) -> float:
