@@ -11,6 +11,7 @@ reward, so they are unaffected by what the likelihood cannot identify (the scale
 * :func:`policy_accuracy`, the fraction of states where the estimated policy acts optimally;
 * :func:`centred_cosine` (:func:`cosine_similarity`), a weight-level comparison;
 * :func:`posterior_metrics`, all of them at the posterior mean of ``w``;
+* :func:`posterior_evd`, the normalised EVD of the optimal policy of each posterior draw;
 * :func:`policy_return_var`, the posterior mean and value-at-risk of a policy's return.
 """
 
@@ -35,6 +36,8 @@ __all__ = [
     "posterior_metrics",
     "PolicyRisk",
     "policy_return_var",
+    "PosteriorEVD",
+    "posterior_evd",
 ]
 
 #: Relative tolerance of the value comparisons: two values ``x <= y`` closer than
@@ -304,18 +307,23 @@ def centred_cosine(w_true, w_est) -> float:
 
 
 # --- posterior summaries ----------------------------------------------------------------
-def _posterior_mean(draws_or_idata, var_name: str, n_features: int) -> np.ndarray:
+def _posterior_draws(
+    draws_or_idata, var_name: str, n_features: int, *, arg: str = "draws_or_idata"
+) -> np.ndarray:
+    """Posterior draws of ``var_name`` as ``(n_draws, K)``, from an array or a DataTree.
+
+    ``arg`` is the argument's name in the messages.
+    """
     if isinstance(draws_or_idata, xr.DataTree):
         if "posterior" not in draws_or_idata.children:
             raise ParameterError(
-                f"`draws_or_idata` has no 'posterior' group (groups: "
-                f"{sorted(draws_or_idata.children)})"
+                f"`{arg}` has no 'posterior' group (groups: {sorted(draws_or_idata.children)})"
             )
         post = draws_or_idata["posterior"].to_dataset()
         if var_name not in post.data_vars:
             raise ParameterError(
-                f"`var_name` = {var_name!r} is not a posterior variable "
-                f"(variables: {sorted(map(str, post.data_vars))})"
+                f"`var_name` = {var_name!r} is not a posterior variable; `{arg}` has no "
+                f"posterior variable {var_name!r} (variables: {sorted(map(str, post.data_vars))})"
             )
         da = post[var_name]
         other = [d for d in da.dims if d not in ("chain", "draw")]
@@ -330,21 +338,23 @@ def _posterior_mean(draws_or_idata, var_name: str, n_features: int) -> np.ndarra
         draws = as_finite_float_array(f"posterior[{var_name!r}]", draws, error=ParameterError)
     elif isinstance(draws_or_idata, xr.Dataset | xr.DataArray):
         raise ParameterError(
-            "`draws_or_idata` must be an ndarray of shape (n_draws, K) or an xarray.DataTree "
+            f"`{arg}` must be an ndarray of shape (n_draws, K) or an xarray.DataTree "
             f"with a 'posterior' group, got {type(draws_or_idata).__name__}"
         )
     else:
-        draws = as_finite_float_array(
-            "draws_or_idata", draws_or_idata, ndim=2, error=ParameterError
-        )
+        draws = as_finite_float_array(arg, draws_or_idata, ndim=2, error=ParameterError)
         if draws.shape[0] == 0:
-            raise ParameterError(f"`draws_or_idata` has no draws: shape {draws.shape}")
+            raise ParameterError(f"`{arg}` has no draws: shape {draws.shape}")
     if draws.shape[1] != n_features:
         raise ParameterError(
-            f"`draws_or_idata` must hold draws of shape (n_draws, {n_features}), one column per "
+            f"`{arg}` must hold draws of shape (n_draws, {n_features}), one column per "
             f"feature, got draws of shape {draws.shape}"
         )
-    return draws.mean(axis=0)
+    return draws
+
+
+def _posterior_mean(draws_or_idata, var_name: str, n_features: int) -> np.ndarray:
+    return _posterior_draws(draws_or_idata, var_name, n_features).mean(axis=0)
 
 
 def posterior_metrics(
@@ -426,44 +436,7 @@ class PolicyRisk:
 
 def _weight_draws(draws_or_idata, n_features: int) -> np.ndarray:
     """Posterior draws of ``w`` as ``(n_draws, K)``, from an array or a DataTree."""
-    if isinstance(draws_or_idata, xr.DataTree):
-        if "posterior" not in draws_or_idata.children:
-            raise ParameterError(
-                f"`w_draws_or_idata` has no 'posterior' group (groups: "
-                f"{sorted(draws_or_idata.children)})"
-            )
-        post = draws_or_idata["posterior"].to_dataset()
-        if "w" not in post.data_vars:
-            raise ParameterError(
-                "`w_draws_or_idata` has no posterior variable 'w' "
-                f"(variables: {sorted(map(str, post.data_vars))})"
-            )
-        da = post["w"]
-        other = [d for d in da.dims if d not in ("chain", "draw")]
-        if "chain" not in da.dims or "draw" not in da.dims or len(other) != 1:
-            raise ParameterError(
-                "posterior variable 'w' must have dims (chain, draw, feature), "
-                f"got dims {da.dims} with shape {da.shape}"
-            )
-        draws = da.transpose("chain", "draw", other[0]).values.reshape(-1, da.sizes[other[0]])
-        draws = as_finite_float_array("posterior['w']", draws, error=ParameterError)
-    elif isinstance(draws_or_idata, xr.Dataset | xr.DataArray):
-        raise ParameterError(
-            "`w_draws_or_idata` must be an ndarray of shape (n_draws, K) or an xarray.DataTree "
-            f"with a 'posterior' group, got {type(draws_or_idata).__name__}"
-        )
-    else:
-        draws = as_finite_float_array(
-            "w_draws_or_idata", draws_or_idata, ndim=2, error=ParameterError
-        )
-    if draws.shape[0] == 0:
-        raise ParameterError(f"`w_draws_or_idata` has no draws: shape {draws.shape}")
-    if draws.shape[1] != n_features:
-        raise ParameterError(
-            f"`w_draws_or_idata` must hold draws of shape (n_draws, {n_features}), one column "
-            f"per feature, got draws of shape {draws.shape}"
-        )
-    return draws
+    return _posterior_draws(draws_or_idata, "w", n_features, arg="w_draws_or_idata")
 
 
 def policy_return_var(
@@ -533,3 +506,106 @@ def policy_return_var(
         feature_counts=mu,
         returns=returns,
     )
+
+
+# --- the EVD of the posterior's policies ------------------------------------------------
+@dataclass(frozen=True)
+class PosteriorEVD:
+    """Normalised EVD of the optimal policy of each scored posterior draw.
+
+    Attributes
+    ----------
+    nevd : ndarray, shape (n,)
+        ``normalized_evd(world, w_true, w_d)`` for each scored draw ``w_d``.
+    evd : ndarray, shape (n,)
+        The same, unnormalised.
+    draws : ndarray of int, shape (n,)
+        Which draws were scored (indices into the chain-major flattened draws).
+    """
+
+    nevd: np.ndarray
+    evd: np.ndarray
+    draws: np.ndarray
+
+    @property
+    def mean(self) -> float:
+        """Posterior mean of the normalised EVD."""
+        return float(self.nevd.mean())
+
+    def quantile(self, q) -> np.ndarray | float:
+        """Posterior quantile(s) of the normalised EVD (``numpy.quantile``)."""
+        out = np.quantile(self.nevd, q)
+        return float(out) if np.ndim(out) == 0 else out
+
+
+def posterior_evd(
+    world,
+    w_true,
+    draws_or_idata,
+    *,
+    var_name: str = "w",
+    n_draws: int | None = 200,
+    start_states=None,
+) -> PosteriorEVD:
+    """The (normalised) EVD of the posterior's policies, one optimal policy per draw.
+
+    :func:`posterior_metrics` scores the optimal policy of the posterior *mean*; this
+    scores the optimal policy of each posterior draw ``w_d`` under the true reward, which
+    says how much value a policy picked from the posterior loses: the posterior of the
+    policy loss. Likelihoods that fit without the planner (B-REX, AVRIL) are scored by the
+    planner here.
+
+    Parameters
+    ----------
+    world : world or CompiledMDP
+    w_true : array_like, shape (K,)
+    draws_or_idata : ndarray of shape (n_draws, K), or xarray.DataTree
+        As in :func:`posterior_metrics`.
+    var_name : str, default "w"
+    n_draws : int or None, default 200
+        Score this many draws, evenly spaced over the chain-major flattened draws (each
+        costs one planner solve and one policy evaluation); None scores every draw.
+    start_states : array_like of int, optional
+        States the EVDs average over; ``mdp.start_states`` by default.
+
+    Returns
+    -------
+    PosteriorEVD
+
+    Raises
+    ------
+    ParameterError
+        For bad draws (as in :func:`posterior_metrics`), ``n_draws`` < 1 or not an int,
+        and a ``w_true`` for which the normalised EVD is undefined.
+    """
+    mdp = planning.as_mdp(world)
+    w_true = _weights(mdp, "w_true", w_true)
+    starts = _start_states(mdp, start_states)
+    draws = _posterior_draws(draws_or_idata, var_name, mdp.n_features)
+    if n_draws is not None and (
+        isinstance(n_draws, bool) or not isinstance(n_draws, int | np.integer) or n_draws < 1
+    ):
+        raise ParameterError(f"`n_draws` must be None or an int >= 1, got {n_draws!r}")
+    total = draws.shape[0]
+    if n_draws is None or n_draws >= total:
+        index = np.arange(total)
+    else:
+        index = np.unique(np.linspace(0, total - 1, int(n_draws)).round().astype(np.int64))
+    v_opt = planning.policy_evaluation(mdp, planning.optimal_policy(mdp, w_true), w_true)
+    v_unif = planning.policy_evaluation(mdp, planning.uniform_policy(mdp), w_true)
+    denom = _mean_gap(v_opt, v_unif, starts)
+    scale = float(np.mean(np.abs(v_opt[starts])))
+    if denom <= VALUE_RTOL * (1.0 + scale):
+        raise ParameterError(
+            "normalized EVD is undefined for this `w_true`: the uniform random policy is as "
+            f"good as the optimal one from the start states (value gap {denom:.3g})"
+        )
+    evd = np.empty(index.size)
+    for i, d in enumerate(index):
+        v_d = planning.policy_evaluation(mdp, planning.optimal_policy(mdp, draws[d]), w_true)
+        evd[i] = _mean_gap(v_opt, v_d, starts)
+    for arr in (evd, index):
+        arr.setflags(write=False)
+    nevd = evd / denom
+    nevd.setflags(write=False)
+    return PosteriorEVD(nevd=nevd, evd=evd, draws=index)

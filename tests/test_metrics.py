@@ -371,6 +371,8 @@ def test_public_api():
         "posterior_metrics",
         "PolicyRisk",
         "policy_return_var",
+        "PosteriorEVD",
+        "posterior_evd",
     }
 
 
@@ -479,3 +481,39 @@ def test_policy_return_var_refuses_bad_input(draws, kwargs, error, match):
             pi = np.full(world.n_states, world.n_actions)
     with pytest.raises(error, match=match):
         metrics.policy_return_var(world, pi, draws, **kwargs)
+
+
+# --- posterior_evd ----------------------------------------------------------------------
+def test_posterior_evd_scores_each_draw_like_normalized_evd(world, w_true):
+    from pm_birl.metrics import posterior_evd
+
+    draws = w_true + np.random.default_rng(3).normal(scale=0.8, size=(30, world.n_features))
+    got = posterior_evd(world, w_true, draws, n_draws=None)
+    want = [normalized_evd(world, w_true, d) for d in draws]
+    np.testing.assert_allclose(got.nevd, want, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(
+        got.evd, [expected_value_difference(world, w_true, d) for d in draws], rtol=1e-12
+    )
+    assert got.mean == pytest.approx(np.mean(want))
+    assert got.quantile(0.5) == pytest.approx(np.median(want))
+    np.testing.assert_array_equal(got.draws, np.arange(30))
+    # the truth itself loses nothing
+    assert posterior_evd(world, w_true, np.tile(w_true, (3, 1))).mean == 0.0
+
+
+def test_posterior_evd_thins_evenly_and_reads_a_datatree(world, w_true):
+    from pm_birl.metrics import posterior_evd
+
+    x = w_true + np.random.default_rng(4).normal(scale=0.5, size=(2, 50, world.n_features))
+    idata = xr.DataTree.from_dict(
+        {"posterior": xr.Dataset({"w": (("chain", "draw", "feature"), x)})}
+    )
+    got = posterior_evd(world, w_true, idata, n_draws=10)
+    assert got.draws.tolist() == np.linspace(0, 99, 10).round().astype(int).tolist()
+    flat = x.reshape(-1, world.n_features)
+    assert got.nevd[3] == pytest.approx(normalized_evd(world, w_true, flat[got.draws[3]]))
+    for bad in (0, 2.5, True):
+        with pytest.raises(ParameterError, match="`n_draws`"):
+            posterior_evd(world, w_true, idata, n_draws=bad)
+    with pytest.raises(ParameterError, match="no 'posterior' group"):
+        posterior_evd(world, w_true, xr.DataTree.from_dict({"prior": idata["posterior"]}))
