@@ -78,6 +78,7 @@ for _name, _idata in fits.items():
 assert fits["BIRL + PolicyWalk"]["posterior"].sizes["draw"] == 5 * DRAWS
 assert ((scores["nEVD"] >= 0) & (scores["nEVD"] <= 1)).all()
 assert (scores["seconds"] > 0).all()
+assert set(loss) == set(_methods) and all(0.0 <= r.mean <= 1.0 for r in loss.values())
 _result["nevd"] = {k: float(v) for k, v in scores["nEVD"].items()}
 """,
 }
