@@ -229,7 +229,7 @@ _TINY_TRAJ = dict(size=4, n_features=2, slip=0.0, coverage=None, n_trajectories=
     ],
     ids=["boltzmann-map", "boltzmann-avril", "preference-map", "trajectory-map"],
 )
-def test_every_likelihood_and_method_is_scored_alike(settings):
+def test_every_likelihood_and_method_is_scored_alike(settings, tmp_path):
     exp = GridworldExperiment(seed=1, **settings)
     result = run_experiment(exp)
     assert result.diagnosis is None  # a point or a fitted approximation: no chains
@@ -240,6 +240,8 @@ def test_every_likelihood_and_method_is_scored_alike(settings):
     assert len(out["w_mean"]) == 2
     json.dumps(out)
     assert result.summary().shape[0] == 2
+    png = result.plot(tmp_path / "fit.png")  # a point or draws: the heatmaps take both
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_policy_walk_experiment_has_a_diagnosis():
