@@ -17,6 +17,12 @@ Behaviours (:data:`BEHAVIOURS`):
 ``merge``, ``no_merge``
     On scenes with the flow features ``density``, ``flow_heading``, ``goal_distance``
     (:func:`~pm_birl.worlds.navigation.presets.corridor`, ``airport``).
+``slipstream``, ``direct``
+    Ours, not the paper's (:data:`STREET_COSTS`): on scenes with the features ``social``,
+    ``slipstream``, ``goal_deviation`` (:func:`~pm_birl.worlds.navigation.presets.street`).
+    ``slipstream`` follows in the wake of people walking toward the goal (a cost of 1 per
+    second outside every wake, 0.5 on social disturbance, 0.05 on goal deviation);
+    ``direct`` heads straight for the goal (0.5 on goal deviation only, like ``rude``).
 
 Scenes (:func:`behaviour_scene`) are the presets, **static** (the people are a snapshot,
 so that a controller graph, its features and the metrics below all see the same people).
@@ -49,6 +55,11 @@ time step ``dt``:
     Mean of ``cos(theta - phi_f)`` over the poses inside a flow region (``phi_f`` that
     flow's direction): 1 walking with the flow, -1 against it; NaN if the path never
     enters a flow.
+``wake_time``
+    Time (s) in someone's wake: where ``1 - slipstream`` (the best wake, see
+    :func:`~pm_birl.worlds.navigation.features.slipstream_deficit`) is at least
+    ``exp(-1/2)``. NaN on a scene that does not report the ``slipstream`` feature, so
+    that it takes no part in the distances of the other scenes' behaviours.
 
 Distance between behaviours (:func:`metric_distances`): each metric is divided by its
 spread (max - min) over the experts compared, metrics that are NaN for some expert or do
@@ -69,7 +80,9 @@ from pm_birl.demonstrations import Demonstrations
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.planning import as_mdp, boltzmann_policy, optimal_q
 from pm_birl.worlds.navigation.features import (
+    ALL_FEATURE_NAMES,
     relation_disturbance,
+    slipstream_deficit,
     social_disturbance,
 )
 from pm_birl.worlds.navigation.presets import (
@@ -78,11 +91,14 @@ from pm_birl.worlds.navigation.presets import (
     corridor,
     lobby,
     reference_weights,
+    street,
 )
 from pm_birl.worlds.navigation.scene import People, Scene
 
 __all__ = [
     "BEHAVIOURS",
+    "BEHAVIOUR_COSTS",
+    "STREET_COSTS",
     "SCENES",
     "METRIC_NAMES",
     "DEFAULT_TIME_COST",
@@ -98,10 +114,17 @@ __all__ = [
     "metric_distances",
 ]
 
-#: Behaviours with generating weights: the keys of ``REFERENCE_COSTS``.
-BEHAVIOURS: tuple[str, ...] = tuple(REFERENCE_COSTS)
+#: Our street behaviours' costs by feature (positive = cost; not from the paper).
+STREET_COSTS: dict[str, dict[str, float]] = {
+    "slipstream": {"social": 0.5, "slipstream": 1.0, "goal_deviation": 0.05},
+    "direct": {"social": 0.0, "slipstream": 0.0, "goal_deviation": 0.5},
+}
+#: The costs of every behaviour: the paper's ``REFERENCE_COSTS`` and ``STREET_COSTS``.
+BEHAVIOUR_COSTS: dict[str, dict[str, float]] = {**REFERENCE_COSTS, **STREET_COSTS}
+#: Behaviours with generating weights: the keys of ``BEHAVIOUR_COSTS``.
+BEHAVIOURS: tuple[str, ...] = tuple(BEHAVIOUR_COSTS)
 #: Scene presets for behaviour experiments.
-SCENES: tuple[str, ...] = ("lobby", "corridor", "airport")
+SCENES: tuple[str, ...] = ("lobby", "corridor", "airport", "street")
 #: Behaviour metrics, in table order.
 METRIC_NAMES: tuple[str, ...] = (
     "min_distance",
@@ -110,6 +133,7 @@ METRIC_NAMES: tuple[str, ...] = (
     "path_length",
     "time_to_goal",
     "flow_alignment",
+    "wake_time",
 )
 #: Cost per second on the ``time`` feature added to the paper's weights.
 DEFAULT_TIME_COST = 0.1
@@ -151,7 +175,7 @@ def behaviour_weights(
     Returns
     -------
     ndarray, shape (K,)
-        ``-REFERENCE_COSTS[behaviour]`` in the order of ``feature_names``, 0 for the
+        ``-BEHAVIOUR_COSTS[behaviour]`` in the order of ``feature_names``, 0 for the
         features the behaviour does not weigh, ``-time_cost`` on ``time``.
 
     Raises
@@ -163,7 +187,10 @@ def behaviour_weights(
     behaviour = _check_behaviour(behaviour)
     time_cost = _check_time_cost(time_cost)
     names = tuple(feature_names)
-    w = reference_weights(behaviour, feature_names=names)
+    if behaviour in REFERENCE_COSTS:
+        w = reference_weights(behaviour, feature_names=names)
+    else:
+        w = _street_weights(behaviour, names)
     if "time" in names:
         w[names.index("time")] = -time_cost
     elif time_cost != 0:
@@ -171,6 +198,23 @@ def behaviour_weights(
             f"`time_cost` = {time_cost!r} needs a 'time' feature, but the features are {names}"
         )
     return w
+
+
+def _street_weights(behaviour: str, names: tuple[str, ...]) -> np.ndarray:
+    """``-STREET_COSTS[behaviour]`` ordered by ``names`` (checked as ``reference_weights``)."""
+    costs = STREET_COSTS[behaviour]
+    for nm in names:
+        if nm not in ALL_FEATURE_NAMES:
+            raise ParameterError(
+                f"`feature_names` holds unknown feature {nm!r}; expected names from "
+                f"{ALL_FEATURE_NAMES}"
+            )
+    missing = [nm for nm, c in costs.items() if c != 0 and nm not in names]
+    if missing:
+        raise ParameterError(
+            f"`feature_names` = {names} lacks {missing}, which behaviour {behaviour!r} weighs"
+        )
+    return np.array([-costs.get(nm, 0.0) for nm in names])
 
 
 def behaviours_for(feature_names: Sequence[str]) -> tuple[str, ...]:
@@ -184,10 +228,11 @@ def behaviours_for(feature_names: Sequence[str]) -> tuple[str, ...]:
     -------
     tuple of str
         In the order of :data:`BEHAVIOURS`; ``("polite", "sociable", "rude")`` on the
-        lobby, ``("merge", "no_merge")`` on the corridor, all five on the airport.
+        lobby, ``("merge", "no_merge")`` on the corridor, the paper's five on the airport,
+        ``("slipstream", "direct")`` on the street.
     """
     names = set(feature_names)
-    return tuple(b for b in BEHAVIOURS if set(REFERENCE_COSTS[b]) <= names)
+    return tuple(b for b in BEHAVIOURS if set(BEHAVIOUR_COSTS[b]) <= names)
 
 
 def behaviour_scene(
@@ -197,13 +242,15 @@ def behaviour_scene(
 
     Parameters
     ----------
-    name : {"lobby", "corridor", "airport"}
+    name : {"lobby", "corridor", "airport", "street"}
         ``"lobby"``: :func:`~pm_birl.worlds.navigation.presets.lobby` with 2 related pairs
         and 2 single people, plus (``crossing_pair``) a related pair standing at
         ``(5, 4.4)`` and ``(5, 5.6)``, facing each other, across the straight line from the
         start ``(1, 5)`` to the goal ``(9, 5)``. ``"corridor"``:
         :func:`~pm_birl.worlds.navigation.presets.corridor` (10 flow members). ``"airport"``:
-        :func:`~pm_birl.worlds.navigation.presets.airport`. All with ``moving=False``.
+        :func:`~pm_birl.worlds.navigation.presets.airport`. ``"street"``:
+        :func:`~pm_birl.worlds.navigation.presets.street` (3 walkers toward the goal, 4
+        people standing). All with ``moving=False``.
     rng : Generator or int
         Places the preset's people.
     crossing_pair : bool, default True
@@ -227,6 +274,8 @@ def behaviour_scene(
         return corridor(rng=rng, moving=False)
     if name == "airport":
         return airport(rng=rng, moving=False)
+    if name == "street":
+        return street(rng=rng, moving=False)
     sc = lobby(rng=rng, n_groups=2, n_singles=2)
     if not crossing_pair:
         return sc
@@ -403,8 +452,9 @@ def path_metrics(scene: Scene, path, dt: float) -> dict[str, float]:
     Returns
     -------
     dict of str to float
-        The :data:`METRIC_NAMES`; ``min_distance`` is inf without people and
-        ``flow_alignment`` NaN outside every flow.
+        The :data:`METRIC_NAMES`; ``min_distance`` is inf without people,
+        ``flow_alignment`` NaN outside every flow and ``wake_time`` NaN on a scene without
+        the ``slipstream`` feature.
 
     Raises
     ------
@@ -460,6 +510,19 @@ def path_metrics(scene: Scene, path, dt: float) -> dict[str, float]:
         inside = fl.region.contains(xy)
         align.append(np.cos(theta[inside] - fl.angle))
     cos = np.concatenate(align) if align else np.zeros(0)
+    if "slipstream" in scene.feature_names:
+        wake = 1.0 - slipstream_deficit(
+            xy,
+            theta,
+            people.positions[None],
+            people.headings[None],
+            people.speeds[None],
+            scene.goal,
+            params=scene.feature_params,
+        )
+        wake_time = duration(wake >= _INSIDE)
+    else:
+        wake_time = math.nan
     return {
         "min_distance": min_distance,
         "intrusion_time": duration(social >= _INSIDE),
@@ -467,6 +530,7 @@ def path_metrics(scene: Scene, path, dt: float) -> dict[str, float]:
         "path_length": float(np.hypot(*np.diff(xy, axis=0).T).sum()),
         "time_to_goal": float((p.shape[0] - 1) * dt),
         "flow_alignment": float(cos.mean()) if cos.size else math.nan,
+        "wake_time": wake_time,
     }
 
 

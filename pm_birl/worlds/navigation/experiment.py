@@ -79,11 +79,12 @@ PRIORS: tuple[str, ...] = ("cost", "normal", "laplace", "uniform")
 FIT_METHODS: tuple[str, ...] = ("map", "nuts", "advi", "policy_walk")
 #: When the MAP includes the prior's log-Jacobian (``NavigationExperiment.map_jacobian``).
 MAP_JACOBIAN: tuple[str, ...] = ("best", "if_looping", "never", "always")
-#: The features of each scene preset (those of ``presets.lobby``, ``corridor``, ``airport``).
+#: The features of each scene preset (``presets.lobby``, ``corridor``, ``airport``, ``street``).
 SCENE_FEATURES: dict[str, tuple[str, ...]] = {
     "lobby": ("relation", "social", "goal_deviation", "time"),
     "corridor": ("density", "flow_heading", "goal_distance", "time"),
     "airport": FEATURE_NAMES,
+    "street": ("social", "slipstream", "goal_deviation", "time"),
 }
 
 
@@ -169,8 +170,9 @@ class NavigationExperiment:
         The demonstrated behaviour, one of
         :data:`~pm_birl.worlds.navigation.behaviours.BEHAVIOURS`; it must weigh only
         features of the scene (``polite``, ``sociable``, ``rude`` on the lobby; ``merge``,
-        ``no_merge`` on the corridor; any on the airport).
-    scene : {"lobby", "corridor", "airport"}, default "lobby"
+        ``no_merge`` on the corridor; the paper's five on the airport; ``slipstream``,
+        ``direct`` on the street).
+    scene : {"lobby", "corridor", "airport", "street"}, default "lobby"
         The static scene preset (:func:`~pm_birl.worlds.navigation.behaviours.behaviour_scene`).
     seed : int, default 0
         The one seed (see the module notes), >= 0.

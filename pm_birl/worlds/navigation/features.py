@@ -32,6 +32,16 @@ The features, in the order of :data:`FEATURE_NAMES` (formulas in ``docs/navigati
     ``|g - (x, y)|`` in metres.
 ``time``
     1 (per second), so that its integral is the duration of the path.
+``slipstream``
+    Slipstream deficit, dimensionless in ``[0, 1]``: ``1 - max_i wake_i``, where
+    ``wake_i = a_i max(0, cos(theta - h_i)) exp(-((u + d_w)^2 / (2 sigma_l^2) + v^2 /
+    (2 sigma_w^2)))`` behind person ``i`` (``u < 0``; 0 in front), ``(u, v)`` the robot's
+    position in their frame, ``h_i`` their heading and ``a_i = max(0, cos(h_i - bearing
+    from x_i to the goal))`` for a walking person (speed > 0; 0 for one standing). It is 0
+    in the middle of the wake of someone walking toward the goal, moving their way, and 1
+    outside every wake: a *cost* of not slipstreaming, like the other features (a
+    slipstreaming behaviour weighs it negatively). Not one of the paper's features, so not
+    in :data:`FEATURE_NAMES` (the default of a scene); it is in :data:`ALL_FEATURE_NAMES`.
 """
 
 from __future__ import annotations
@@ -47,6 +57,7 @@ from pm_birl.errors import WorldError
 
 __all__ = [
     "FEATURE_NAMES",
+    "ALL_FEATURE_NAMES",
     "FeatureParameters",
     "relation_disturbance",
     "social_disturbance",
@@ -54,12 +65,14 @@ __all__ = [
     "crowd_density",
     "flow_heading",
     "goal_distance",
+    "slipstream_deficit",
     "compute_rates",
     "compute_rates_numpy",
     "trapezoid",
 ]
 
-#: Every feature a scene can report, in this canonical order.
+#: The features of Okal & Arras (plus ``time``), in this canonical order: the default
+#: features of a :class:`~pm_birl.worlds.navigation.scene.Scene`.
 FEATURE_NAMES: tuple[str, ...] = (
     "relation",
     "social",
@@ -69,8 +82,11 @@ FEATURE_NAMES: tuple[str, ...] = (
     "goal_distance",
     "time",
 )
+#: Every feature a scene can report: :data:`FEATURE_NAMES` and then ``slipstream`` (ours,
+#: for the slipstreaming behaviour; see ``docs/navigation.md``).
+ALL_FEATURE_NAMES: tuple[str, ...] = (*FEATURE_NAMES, "slipstream")
 
-_CODES = {name: i for i, name in enumerate(FEATURE_NAMES)}
+_CODES = {name: i for i, name in enumerate(ALL_FEATURE_NAMES)}
 
 #: Units of each feature's rate (the path feature is this times seconds).
 FEATURE_UNITS: dict[str, str] = {
@@ -81,6 +97,7 @@ FEATURE_UNITS: dict[str, str] = {
     "flow_heading": "1 (in [0, 2] per flow)",
     "goal_distance": "m",
     "time": "1 (s/s)",
+    "slipstream": "1 (in [0, 1])",
 }
 
 
@@ -104,6 +121,13 @@ class FeatureParameters:
         joining two related people.
     density_radius : float, default 1.5
         Radius (m) within which people count toward the crowd density.
+    wake_distance : float, default 1.5
+        ``d_w`` (m): how far behind a walking person the middle of their wake is, along
+        their heading.
+    wake_length : float, default 0.75
+        ``sigma_l`` (m): the wake's scale along the person's heading.
+    wake_width : float, default 0.4
+        ``sigma_w`` (m): the wake's scale across the person's heading (narrow).
     """
 
     sigma_front: float = 1.2
@@ -112,6 +136,9 @@ class FeatureParameters:
     speed_scaling: float = 0.5
     relation_sigma: float = 0.5
     density_radius: float = 1.5
+    wake_distance: float = 1.5
+    wake_length: float = 0.75
+    wake_width: float = 0.4
 
     def __post_init__(self) -> None:
         for name in (
@@ -120,6 +147,9 @@ class FeatureParameters:
             "sigma_rear",
             "relation_sigma",
             "density_radius",
+            "wake_distance",
+            "wake_length",
+            "wake_width",
         ):
             object.__setattr__(
                 self, name, check_positive(name, getattr(self, name), error=WorldError)
@@ -260,9 +290,61 @@ def goal_distance(xy: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return np.hypot(goal[0] - xy[..., 0], goal[1] - xy[..., 1])
 
 
+def slipstream_deficit(
+    xy: np.ndarray,
+    theta: np.ndarray,
+    positions: np.ndarray,
+    headings: np.ndarray,
+    speeds: np.ndarray,
+    goal: np.ndarray,
+    *,
+    params: FeatureParameters,
+) -> np.ndarray:
+    """Slipstream deficit: 1 minus the best wake the robot is in (see the module notes).
+
+    Parameters
+    ----------
+    xy : ndarray, shape (..., T, 2)
+        Robot positions (m).
+    theta : ndarray, shape (..., T)
+        Robot headings (rad).
+    positions : ndarray, shape (T, P, 2) or (1, P, 2)
+        People's positions.
+    headings, speeds : ndarray, shape (T, P) or (1, P)
+        People's headings (rad) and speeds (m/s); only people with speed > 0 have a wake.
+    goal : ndarray, shape (2,)
+        The robot's goal: a wake counts by how much its person walks toward it.
+    params : FeatureParameters
+        ``wake_distance``, ``wake_length``, ``wake_width``.
+
+    Returns
+    -------
+    ndarray, shape (..., T)
+        ``1 - max_i wake_i`` in ``[0, 1]``; 1 without walking people.
+    """
+    if positions.shape[1] == 0:
+        return np.ones(xy.shape[:-1])
+    d = xy[..., :, None, :] - positions  # (..., T, P, 2)
+    c, s = np.cos(headings), np.sin(headings)
+    u = d[..., 0] * c + d[..., 1] * s
+    v = -d[..., 0] * s + d[..., 1] * c
+    gx = goal[0] - positions[..., 0]
+    gy = goal[1] - positions[..., 1]
+    at_goal = gx * gx + gy * gy <= 1e-18
+    toward = np.where(
+        (speeds > 0.0) & ~at_goal, np.maximum(0.0, np.cos(headings - np.arctan2(gy, gx))), 0.0
+    )
+    same_way = np.maximum(0.0, np.cos(theta[..., None] - headings))
+    q = 0.5 * (
+        ((u + params.wake_distance) / params.wake_length) ** 2 + (v / params.wake_width) ** 2
+    )
+    wake = np.where(u < 0.0, toward * same_way * np.exp(-q), 0.0)
+    return 1.0 - np.max(wake, axis=-1)
+
+
 @numba.njit(cache=True, nogil=True)
 def _rates_kernel(
-    poses, codes, goal, pos, head, speed, rel, regions, dirs, sf, ss, sr, k, rsig, drad
+    poses, codes, goal, pos, head, speed, rel, regions, dirs, sf, ss, sr, k, rsig, drad, wd, wl, ww
 ):  # pragma: no cover - compiled
     n_b, n_t = poses.shape[0], poses.shape[1]
     n_f = codes.shape[0]
@@ -279,6 +361,16 @@ def _rates_kernel(
     sin_h = np.sin(head)
     front = sf * (1.0 + k * speed)
     inv_f2 = 1.0 / (front * front)
+    inv_wl2 = 1.0 / (wl * wl)
+    inv_ww2 = 1.0 / (ww * ww)
+    # how much each person walks toward the goal (0 standing or at the goal)
+    toward = np.zeros(head.shape)
+    for q0 in range(pos.shape[0]):
+        for i in range(n_p):
+            gx = goal[0] - pos[q0, i, 0]
+            gy = goal[1] - pos[q0, i, 1]
+            if speed[q0, i] > 0.0 and gx * gx + gy * gy > 1e-18:
+                toward[q0, i] = max(0.0, np.cos(head[q0, i] - np.arctan2(gy, gx)))
     for t in range(n_t):
         q = t if per_instant else 0
         for b in range(n_b):
@@ -348,8 +440,30 @@ def _rates_kernel(
                             val += 1.0 - (ct * dirs[g, 0] + st * dirs[g, 1])
                 elif c == 5:  # goal distance
                     val = np.hypot(goal[0] - x, goal[1] - y)
-                else:  # time
+                elif c == 6:  # time
                     val = 1.0
+                else:  # slipstream deficit
+                    best = 0.0
+                    for i in range(n_p):
+                        if toward[q, i] <= 0.0:
+                            continue
+                        dx = x - pos[q, i, 0]
+                        dy = y - pos[q, i, 1]
+                        ch = cos_h[q, i]
+                        sh = sin_h[q, i]
+                        u = dx * ch + dy * sh
+                        if u >= 0.0:
+                            continue
+                        same = np.cos(th - head[q, i])
+                        if same <= 0.0:
+                            continue
+                        w = -dx * sh + dy * ch
+                        ua = u + wd
+                        qq = 0.5 * (ua * ua * inv_wl2 + w * w * inv_ww2)
+                        v = toward[q, i] * same * np.exp(-qq)
+                        if v > best:
+                            best = v
+                    val = 1.0 - best
                 out[b, t, f] = val
     return out
 
@@ -394,7 +508,7 @@ def compute_rates(
         Robot poses ``(x, y, theta)``; instant ``t`` sees the people of row ``t`` of
         ``positions`` (or the single snapshot if it has one row).
     names : tuple of str
-        Which features, in which order (a subset of :data:`FEATURE_NAMES`).
+        Which features, in which order (a subset of :data:`ALL_FEATURE_NAMES`).
     goal : ndarray, shape (2,)
     positions : ndarray, shape (T, P, 2) or (1, P, 2)
     headings, speeds : ndarray, shape (T, P) or (1, P)
@@ -426,6 +540,9 @@ def compute_rates(
         params.speed_scaling,
         params.relation_sigma,
         params.density_radius,
+        params.wake_distance,
+        params.wake_length,
+        params.wake_width,
     )
 
 
@@ -450,7 +567,7 @@ def compute_rates_numpy(
         Robot poses ``(x, y, theta)``; instant ``t`` sees the people of row ``t`` of
         ``positions`` (or the single snapshot if it has one row).
     names : tuple of str
-        Which features, in which order (a subset of :data:`FEATURE_NAMES`).
+        Which features, in which order (a subset of :data:`ALL_FEATURE_NAMES`).
     goal : ndarray, shape (2,)
     positions : ndarray, shape (T, P, 2) or (1, P, 2)
     headings, speeds : ndarray, shape (T, P) or (1, P)
@@ -482,7 +599,11 @@ def compute_rates_numpy(
             col = goal_distance(xy, goal)
         elif name == "time":
             col = np.ones(xy.shape[:-1])
+        elif name == "slipstream":
+            col = slipstream_deficit(xy, theta, positions, headings, speeds, goal, params=params)
         else:  # validated by Scene; kept for direct callers
-            raise WorldError(f"`names` holds unknown feature {name!r}; expected {FEATURE_NAMES}")
+            raise WorldError(
+                f"`names` holds unknown feature {name!r}; expected {ALL_FEATURE_NAMES}"
+            )
         cols.append(col)
     return np.stack(cols, axis=-1)

@@ -9,7 +9,11 @@ Every preset is a 10 m x 10 m area and takes an explicit ``rng`` (a
   along its lower lane; the robot starts in the upper lane and its goal is in the flow.
   Features: density, flow heading, goal distance, time. Moving by default.
 * :func:`airport`: a hall with pillars, related pairs in its lower half and a flow across
-  its upper half; the goal is in the flow. All features. Moving by default.
+  its upper half; the goal is in the flow. The paper's features (``FEATURE_NAMES``).
+  Moving by default.
+* :func:`street`: a column of people walking toward the goal in a lane beside the direct
+  line, and people standing about the middle; for slipstreaming. Features: social,
+  slipstream, goal deviation, time. Static by default.
 
 :func:`reference_weights` gives the learned weights of the paper for the polite,
 sociable, rude, merge and no-merge behaviours as pm_birl reward weights (negated costs).
@@ -27,7 +31,7 @@ from pm_birl.worlds.navigation.crowd import SocialForceModel
 from pm_birl.worlds.navigation.features import FEATURE_NAMES
 from pm_birl.worlds.navigation.scene import Circle, Flow, People, Rectangle, Scene, _as_rng
 
-__all__ = ["REFERENCE_COSTS", "reference_weights", "lobby", "corridor", "airport"]
+__all__ = ["REFERENCE_COSTS", "reference_weights", "lobby", "corridor", "airport", "street"]
 
 #: The paper's learned cost weights per behaviour, by feature (positive = cost).
 REFERENCE_COSTS: dict[str, dict[str, float]] = {
@@ -40,6 +44,7 @@ REFERENCE_COSTS: dict[str, dict[str, float]] = {
 
 _SOCIAL = ("relation", "social", "goal_deviation", "time")
 _FLOW = ("density", "flow_heading", "goal_distance", "time")
+_STREET = ("social", "slipstream", "goal_deviation", "time")
 #: Clearance (m) kept between placed people and the start or the goal.
 _KEEP_CLEAR = 1.0
 
@@ -356,6 +361,89 @@ def airport(
         people=People(np.array(pos).reshape(-1, 2), np.array(head), np.array(speeds)),
         relations=np.array(rel, dtype=np.int64).reshape(-1, 2),
         flows=(flow,),
-        feature_names=FEATURE_NAMES,
+        feature_names=FEATURE_NAMES,  # the paper's features, without slipstream
+        crowd=SocialForceModel() if moving else None,
+    )
+
+
+def street(
+    *,
+    rng: np.random.Generator | int,
+    n_walkers: int = 3,
+    n_standing: int = 4,
+    walker_speed: float = 1.0,
+    moving: bool = False,
+) -> Scene:
+    """A 10 m x 10 m street with a column of people walking toward the goal.
+
+    The robot starts at ``(1, 5)`` facing +x; the goal is ``(9, 5)``. The walkers walk in
+    +x at ``walker_speed`` m/s in a lane above the direct line: walker ``j`` stands at
+    ``x = 3 + 2 j`` (+- 0.2 m) and ``y`` uniform in ``[6.3, 6.9]``, so each one's wake
+    (``features.slipstream_deficit``, 1.5 m behind by default) lies between them and the
+    one before: following the column is a detour from the straight line. ``n_standing``
+    people stand (speed 0, random heading) in ``[3, 7] x [3, 5.8]``, at least 0.8 m apart
+    and 1 m from the start and the goal. There are no obstacles.
+
+    Static by default: the slipstream is scored against the walkers' positions and
+    headings in the snapshot (a static controller graph and its metrics then see the same
+    people); ``moving=True`` moves everyone with the default :class:`SocialForceModel`.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator or int
+    n_walkers : int, default 3
+        Walkers in the column, at most 3 (the lane ends at x = 9).
+    n_standing : int, default 4
+    walker_speed : float, default 1.0
+        m/s, > 0 (a standing person has no wake).
+    moving : bool, default False
+
+    Returns
+    -------
+    Scene
+        ``feature_names = ("social", "slipstream", "goal_deviation", "time")``; people
+        ``0 .. n_walkers - 1`` are the walkers.
+    """
+    gen = _as_rng(rng)
+    n_walkers = _count("n_walkers", n_walkers)
+    n_standing = _count("n_standing", n_standing)
+    if n_walkers > 3:
+        raise ParameterError(f"`n_walkers` must be at most 3 (the lane's length), got {n_walkers}")
+    if (
+        isinstance(walker_speed, bool)
+        or not isinstance(walker_speed, int | float)
+        or not math.isfinite(walker_speed)
+        or walker_speed <= 0
+    ):
+        raise ParameterError(
+            f"`walker_speed` must be a finite number > 0 (m/s), got {walker_speed!r}"
+        )
+    area = (10.0, 10.0)
+    start = np.array([1.0, 5.0, 0.0])
+    goal = np.array([9.0, 5.0])
+    walkers = [
+        np.array([3.0 + 2.0 * j + gen.uniform(-0.2, 0.2), gen.uniform(6.3, 6.9)])
+        for j in range(n_walkers)
+    ]
+    ok = _clear_of(_free_fn(area, (), 0.35), [start[:2], goal])
+    placed = list(walkers)
+    standing = _place(
+        gen,
+        n_standing,
+        (3.0, 3.0, 7.0, 5.8),
+        ok=ok,
+        placed=placed,
+        min_sep=0.8,
+        what="standing person",
+    )
+    pos = walkers + standing
+    head = [0.0] * n_walkers + list(gen.uniform(-math.pi, math.pi, size=n_standing))
+    speeds = [float(walker_speed)] * n_walkers + [0.0] * n_standing
+    return Scene(
+        area,
+        start,
+        goal,
+        people=People(np.array(pos).reshape(-1, 2), np.array(head), np.array(speeds)),
+        feature_names=_STREET,
         crowd=SocialForceModel() if moving else None,
     )

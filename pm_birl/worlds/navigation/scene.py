@@ -33,6 +33,7 @@ from pm_birl._validation import as_finite_float_array
 from pm_birl.errors import WorldError
 from pm_birl.worlds.navigation.crowd import SocialForceModel, crowd_trajectory
 from pm_birl.worlds.navigation.features import (
+    ALL_FEATURE_NAMES,
     FEATURE_NAMES,
     FeatureParameters,
     compute_rates,
@@ -317,7 +318,8 @@ class Scene:
         Metres, > 0.
     feature_names : tuple of str, default all of ``FEATURE_NAMES``
         The features this scene reports, in order; distinct names from
-        :data:`~pm_birl.worlds.navigation.features.FEATURE_NAMES`.
+        :data:`~pm_birl.worlds.navigation.features.ALL_FEATURE_NAMES` (the paper's
+        ``FEATURE_NAMES`` and ``slipstream``).
     feature_params : FeatureParameters, default FeatureParameters()
     crowd : SocialForceModel, optional
         If given, the people move (see :meth:`at_time`); the scene is static otherwise.
@@ -430,14 +432,15 @@ class Scene:
         names = self.feature_names
         if isinstance(names, str) or not isinstance(names, Sequence) or len(names) == 0:
             raise WorldError(
-                f"`feature_names` must be a non-empty tuple of names from {FEATURE_NAMES}, "
+                f"`feature_names` must be a non-empty tuple of names from {ALL_FEATURE_NAMES}, "
                 f"got {names!r}"
             )
         names = tuple(names)
         for nm in names:
-            if nm not in FEATURE_NAMES:
+            if nm not in ALL_FEATURE_NAMES:
                 raise WorldError(
-                    f"`feature_names` holds unknown feature {nm!r}; expected {FEATURE_NAMES}"
+                    f"`feature_names` holds unknown feature {nm!r}; expected names from "
+                    f"{ALL_FEATURE_NAMES}"
                 )
         if len(set(names)) != len(names):
             raise WorldError(f"`feature_names` must be distinct, got {names}")
