@@ -20,7 +20,7 @@ Behaviours (:data:`BEHAVIOURS`):
 ``slipstream``, ``direct``
     Ours, not the paper's (:data:`STREET_COSTS`): on scenes with the features ``social``,
     ``slipstream``, ``goal_deviation`` (:func:`~pm_birl.worlds.navigation.presets.street`).
-    ``slipstream`` follows in the wake of people walking toward the goal (a cost of 1 per
+    ``slipstream`` follows in the wake of people walking toward the goal (a cost of 2 per
     second outside every wake, 0.5 on social disturbance, 0.05 on goal deviation);
     ``direct`` heads straight for the goal (0.5 on goal deviation only, like ``rude``).
 
@@ -116,7 +116,7 @@ __all__ = [
 
 #: Our street behaviours' costs by feature (positive = cost; not from the paper).
 STREET_COSTS: dict[str, dict[str, float]] = {
-    "slipstream": {"social": 0.5, "slipstream": 1.0, "goal_deviation": 0.05},
+    "slipstream": {"social": 0.5, "slipstream": 2.0, "goal_deviation": 0.05},
     "direct": {"social": 0.0, "slipstream": 0.0, "goal_deviation": 0.5},
 }
 #: The costs of every behaviour: the paper's ``REFERENCE_COSTS`` and ``STREET_COSTS``.

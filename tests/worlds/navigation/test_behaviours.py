@@ -49,10 +49,21 @@ def test_behaviour_weights_bad_input():
 def test_behaviours_for_each_scene():
     assert behaviours_for(LOBBY) == ("polite", "sociable", "rude")
     assert behaviours_for(SCENE_FEATURES["corridor"]) == ("merge", "no_merge")
-    assert behaviours_for(SCENE_FEATURES["airport"]) == BEHAVIOURS
+    # the airport has the paper's features, so the paper's five behaviours
+    assert behaviours_for(SCENE_FEATURES["airport"]) == BEHAVIOURS[:5]
+    assert BEHAVIOURS[:5] == ("polite", "sociable", "rude", "merge", "no_merge")
+    assert behaviours_for(SCENE_FEATURES["street"]) == ("slipstream", "direct")
 
 
-@pytest.mark.parametrize("name", ["lobby", "corridor", "airport"])
+def test_street_behaviour_weights():
+    street = SCENE_FEATURES["street"]  # social, slipstream, goal_deviation, time
+    np.testing.assert_allclose(behaviour_weights("slipstream", street), [-0.5, -2.0, -0.05, -0.1])
+    np.testing.assert_allclose(behaviour_weights("direct", street), [0.0, 0.0, -0.5, -0.1])
+    with pytest.raises(ParameterError, match="lacks \\['slipstream'\\]"):
+        behaviour_weights("slipstream", ("social", "goal_deviation", "time"))
+
+
+@pytest.mark.parametrize("name", ["lobby", "corridor", "airport", "street"])
 def test_behaviour_scene_is_static_and_has_the_declared_features(name):
     sc = behaviour_scene(name, rng=3, crossing_pair=name == "lobby")
     assert not sc.moving
@@ -90,6 +101,7 @@ def test_path_metrics_by_hand():
     d = np.hypot(*(path[:, None, :2] - sc.people.positions[None]).transpose(2, 0, 1))
     assert m["min_distance"] == pytest.approx(d.min())
     assert math.isnan(m["flow_alignment"])  # the lobby has no flow
+    assert math.isnan(m["wake_time"])  # nor the slipstream feature
     single = path_metrics(sc, path[:1], 0.1)
     assert single["path_length"] == 0 and single["time_to_goal"] == 0
     assert single["intrusion_time"] == 0 and single["group_time"] == 0
@@ -105,6 +117,21 @@ def test_flow_alignment_with_and_against_the_flow():
     upper = along.copy()
     upper[:, 1] = 6.5  # the upper lane is outside the flow region
     assert math.isnan(path_metrics(sc, upper, 0.1)["flow_alignment"])
+
+
+def test_wake_time_behind_the_street_walkers():
+    sc = behaviour_scene("street", rng=0)
+    x0, y0 = sc.people.positions[1]  # the middle walker, heading +x
+    # 2 m straight along the walker's line, from 2.5 m to 0.5 m behind them
+    behind = np.column_stack([np.linspace(x0 - 2.5, x0 - 0.5, 21), np.full(21, y0), np.zeros(21)])
+    m = path_metrics(sc, behind, 0.1)
+    wake = 1 - sc.feature_rates(behind)[:, sc.feature_names.index("slipstream")]
+    inside = (wake >= math.exp(-0.5)).astype(float)
+    assert m["wake_time"] == pytest.approx(0.1 * (inside.sum() - 0.5 * (inside[0] + inside[-1])))
+    assert m["wake_time"] >= 0.8  # the wake is 1.5 m behind, 2 x 0.75 m sigma long
+    backwards = behind.copy()
+    backwards[:, 2] = np.pi  # the same poses facing against the walker: no wake
+    assert path_metrics(sc, backwards, 0.1)["wake_time"] == 0.0
 
 
 def test_path_metrics_bad_input():
@@ -185,6 +212,20 @@ def test_expert_demonstrations_reach_the_goal_and_differ_by_behaviour(nav):
     assert paths["polite"]["time_to_goal"] > paths["rude"]["time_to_goal"]
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_slipstream_expert_follows_the_walkers_and_direct_does_not(seed):
+    from pm_birl.worlds.navigation.experiment import NavigationExperiment
+
+    exp = NavigationExperiment(behaviour="slipstream", scene="street", seed=seed)
+    s_scene, s_graph, _, _ = np.random.SeedSequence(seed).spawn(4)
+    sc = behaviour_scene("street", rng=np.random.default_rng(s_scene))
+    nav = build_navigation_graph(sc, rng=np.random.default_rng(s_graph), **exp.graph_kwargs())
+    slip = policy_metrics(nav, behaviour_weights("slipstream", nav.feature_names))[0]
+    direct = policy_metrics(nav, behaviour_weights("direct", nav.feature_names))[0]
+    assert slip["wake_time"] >= 2.0 and direct["wake_time"] == 0.0
+    assert slip["path_length"] > direct["path_length"]
+
+
 def test_expert_demonstrations_bad_input(nav):
     w = behaviour_weights("rude", nav.feature_names)
     with pytest.raises(ParameterError, match="`n_demonstrations` must be an integer >= 1"):
@@ -203,11 +244,12 @@ def test_policy_metrics_of_a_looping_policy_are_nan(nav):
         assert m["time_to_goal"] > 0
 
 
-@pytest.mark.parametrize("name", ["lobby", "corridor", "airport"])
+@pytest.mark.parametrize("name", ["lobby", "corridor", "airport", "street"])
 def test_preset_graphs_are_small_and_reach_the_goal(name):
     from pm_birl.worlds.navigation.experiment import NavigationExperiment
 
-    exp = NavigationExperiment(scene=name, behaviour="rude" if name != "corridor" else "merge")
+    behaviour = {"corridor": "merge", "street": "slipstream"}.get(name, "rude")
+    exp = NavigationExperiment(scene=name, behaviour=behaviour)
     sc = behaviour_scene(name, rng=0, crossing_pair=exp.crossing_pair)
     nav = build_navigation_graph(sc, rng=0, **exp.graph_kwargs())
     assert nav.n_states <= 300

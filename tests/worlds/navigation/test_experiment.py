@@ -18,7 +18,13 @@ from pm_birl.worlds.navigation.experiment import (
 )
 
 MODELS = Path(__file__).resolve().parents[3] / "models"
-CASES = (("polite", "lobby"), ("sociable", "lobby"), ("rude", "lobby"), ("merge", "corridor"))
+CASES = (
+    ("polite", "lobby"),
+    ("sociable", "lobby"),
+    ("rude", "lobby"),
+    ("merge", "corridor"),
+    ("slipstream", "street"),
+)
 
 
 def test_defaults_and_to_dict_round_trip():
@@ -66,6 +72,12 @@ def test_behaviour_must_fit_the_scene():
     with pytest.raises(ParameterError, match="`crossing_pair` = True needs scene 'lobby'"):
         NavigationExperiment(behaviour="merge", scene="corridor", crossing_pair=True)
     NavigationExperiment(behaviour="merge", scene="airport")
+    with pytest.raises(ParameterError, match="weighs features the scene 'airport' lacks"):
+        NavigationExperiment(behaviour="slipstream", scene="airport")
+    street = NavigationExperiment(behaviour="slipstream", scene="street")
+    assert street.crossing_pair is False
+    assert street.compared_behaviours == ("slipstream", "direct")
+    np.testing.assert_allclose(street.generating_weights, [-0.5, -2.0, -0.05, -0.1])
 
 
 @pytest.mark.parametrize(("behaviour", "scene"), CASES)

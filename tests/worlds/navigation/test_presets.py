@@ -5,10 +5,10 @@ import pytest
 
 from pm_birl.errors import ParameterError
 from pm_birl.worlds.navigation.features import FEATURE_NAMES
-from pm_birl.worlds.navigation.presets import airport, corridor, lobby, reference_weights
+from pm_birl.worlds.navigation.presets import airport, corridor, lobby, reference_weights, street
 
 
-@pytest.mark.parametrize("make", [lobby, corridor, airport])
+@pytest.mark.parametrize("make", [lobby, corridor, airport, street])
 def test_presets_are_seeded_valid_and_ten_by_ten(make):
     a, b, c = make(rng=4), make(rng=np.random.default_rng(4)), make(rng=5)
     assert a.area == (10.0, 10.0)
@@ -87,3 +87,24 @@ def test_reference_weights_are_negated_costs():
         reference_weights("polite", feature_names=("social", "time"))
     with pytest.raises(ParameterError, match="bogus"):
         reference_weights("rude", feature_names=("bogus",))
+
+
+def test_street_walkers_lead_toward_the_goal_beside_the_direct_line():
+    a, b = street(rng=3), street(rng=np.random.default_rng(3))
+    np.testing.assert_array_equal(a.people.positions, b.people.positions)
+    assert not a.moving and a.feature_names == ("social", "slipstream", "goal_deviation", "time")
+    walkers = a.people.positions[:3]
+    np.testing.assert_allclose(walkers[:, 0], [3.0, 5.0, 7.0], atol=0.2)
+    assert ((walkers[:, 1] >= 6.3) & (walkers[:, 1] <= 6.9)).all()
+    np.testing.assert_array_equal(a.people.speeds, [1.0] * 3 + [0.0] * 4)
+    # following the lane behind the walkers is in a wake much longer than the direct line
+    k = a.feature_names.index("slipstream")
+    x = np.linspace(1.0, 9.0, 81)
+    direct = np.column_stack([x, np.full(81, 5.0), np.zeros(81)])
+    lane = np.column_stack([x, np.full(81, walkers[:, 1].mean()), np.zeros(81)])
+    assert a.path_features(direct, 0.1)[k] == pytest.approx(8.0, abs=0.05)  # never in a wake
+    assert a.path_features(lane, 0.1)[k] < 5.0
+    with pytest.raises(ParameterError, match="`n_walkers` must be at most 3"):
+        street(rng=0, n_walkers=4)
+    with pytest.raises(ParameterError, match="`walker_speed` must be a finite number > 0"):
+        street(rng=0, walker_speed=0.0)
