@@ -1,6 +1,7 @@
 """A full navigation-behaviour fit per behaviour and seed: seconds, graph size, cosine.
 
-For polite, sociable and rude on the lobby and merge on the corridor
+For polite, sociable and rude on the lobby, merge on the corridor and slipstream on the
+street
 (:class:`pm_birl.worlds.navigation.experiment.NavigationExperiment` defaults otherwise),
 runs :func:`~pm_birl.worlds.navigation.experiment.run_navigation_experiment` for each seed
 and prints one row per run (absolute wall times: graph build, fit, total), then per
@@ -19,7 +20,13 @@ import numpy as np
 
 from pm_birl.worlds.navigation.experiment import NavigationExperiment, run_navigation_experiment
 
-CASES = (("polite", "lobby"), ("sociable", "lobby"), ("rude", "lobby"), ("merge", "corridor"))
+CASES = (
+    ("polite", "lobby"),
+    ("sociable", "lobby"),
+    ("rude", "lobby"),
+    ("merge", "corridor"),
+    ("slipstream", "street"),
+)
 
 
 def main() -> None:
