@@ -6,7 +6,8 @@
 * :mod:`~pm_birl.worlds.navigation.features`: the social and flow features along a path;
 * :mod:`~pm_birl.worlds.navigation.crowd`: a Helbing social-force model for moving scenes;
 * :mod:`~pm_birl.worlds.navigation.presets`: :func:`lobby`, :func:`corridor`,
-  :func:`airport` and the paper's :func:`reference_weights`;
+  :func:`airport`, :func:`street` (people walking toward the goal, for slipstreaming) and
+  the paper's :func:`reference_weights`;
 * :mod:`~pm_birl.worlds.navigation.plotting`: :func:`plot_scene`;
 * :mod:`~pm_birl.worlds.navigation.controllers`: the POSQ steering controller of a
   differential-drive robot, simulated under noise (:class:`POSQController`);
@@ -20,7 +21,12 @@ for the controller and the construction.
 from pm_birl.worlds.navigation.builder import NavigationGraph, build_navigation_graph
 from pm_birl.worlds.navigation.controllers import EdgeEvaluation, POSQController, Rollouts
 from pm_birl.worlds.navigation.crowd import SocialForceModel
-from pm_birl.worlds.navigation.features import FEATURE_NAMES, FEATURE_UNITS, FeatureParameters
+from pm_birl.worlds.navigation.features import (
+    ALL_FEATURE_NAMES,
+    FEATURE_NAMES,
+    FEATURE_UNITS,
+    FeatureParameters,
+)
 from pm_birl.worlds.navigation.plotting import plot_scene
 from pm_birl.worlds.navigation.presets import (
     REFERENCE_COSTS,
@@ -28,10 +34,12 @@ from pm_birl.worlds.navigation.presets import (
     corridor,
     lobby,
     reference_weights,
+    street,
 )
 from pm_birl.worlds.navigation.scene import Circle, Flow, People, Rectangle, Scene
 
 __all__ = [
+    "ALL_FEATURE_NAMES",
     "FEATURE_NAMES",
     "FEATURE_UNITS",
     "REFERENCE_COSTS",
@@ -52,4 +60,5 @@ __all__ = [
     "lobby",
     "plot_scene",
     "reference_weights",
+    "street",
 ]
