@@ -30,9 +30,9 @@ import numpy as np
 from pm_birl.planning import optimal_policy, optimal_q
 from pm_birl.worlds.navigation.builder import build_navigation_graph
 from pm_birl.worlds.navigation.controllers import POSQController
-from pm_birl.worlds.navigation.presets import airport, corridor, lobby
+from pm_birl.worlds.navigation.presets import airport, corridor, lobby, street
 
-PRESETS = {"lobby": lobby, "corridor": corridor, "airport": airport}
+PRESETS = {"lobby": lobby, "corridor": corridor, "airport": airport, "street": street}
 
 
 def _repeat(fn, n: int) -> tuple[float, float]:
