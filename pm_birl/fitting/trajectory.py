@@ -30,10 +30,11 @@ from pm_birl._validation import check_positive
 from pm_birl.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError, ParameterError
 from pm_birl.fitting.fit import fit
+from pm_birl.likelihoods.spec import model_spec
 from pm_birl.likelihoods.trajectory import (
+    _log_likelihood_at,
     check_trajectories,
     set_generated,
-    trajectory_log_likelihood,
     trajectory_model,
 )
 from pm_birl.mdp import CompiledMDP
@@ -165,8 +166,8 @@ def _concat(a: Demonstrations, b: Demonstrations) -> Demonstrations:
     )
 
 
-def _policy_of(mdp: CompiledMDP, w: np.ndarray, generator: str, generator_beta) -> np.ndarray:
-    Q = optimal_q(mdp, w)
+def _policy_of(mdp: CompiledMDP, Q: np.ndarray, generator: str, generator_beta) -> np.ndarray:
+    """The generating policy, shape ``(S, A)``, from ``Q*`` of the fitted reward."""
     if generator == "boltzmann":
         return boltzmann_policy(Q, generator_beta, mdp.action_mask)
     q = np.where(mdp.action_mask, Q, -np.inf)
@@ -176,8 +177,8 @@ def _policy_of(mdp: CompiledMDP, w: np.ndarray, generator: str, generator_beta) 
     return pol
 
 
-def _expert_agreement(mdp: CompiledMDP, w, expert: Demonstrations) -> float:
-    Q = optimal_q(mdp, w)
+def _expert_agreement(mdp: CompiledMDP, Q: np.ndarray, expert: Demonstrations) -> float:
+    """Fraction of expert pairs whose action is optimal under ``Q*``."""
     q = np.where(mdp.action_mask, Q, -np.inf)[expert.states]
     best = q.max(axis=1)
     chosen = q[np.arange(len(expert)), expert.actions]
@@ -429,7 +430,9 @@ def fit_trajectory_birl(
         "w", "log_likelihood", "log_likelihood_before_fit", "n_generated", "expert_agreement",
         "converged",
     )}  # fmt: skip
-    w_prev = np.zeros(mdp.n_features)  # the centre of the prior: every candidate ties there
+    # w_0 = 0, the centre of the prior, where every candidate ties
+    Q_prev = optimal_q(mdp, np.zeros(mdp.n_features))
+    expert_counts = model_spec(model, likelihood="trajectory").data["expert_counts"]
     b_prev = None
     idata = None
     for i in range(1, iterations + 1):
@@ -446,15 +449,17 @@ def fit_trajectory_birl(
             values = _posterior_point(idata)
         w = np.asarray(values["w"], dtype=np.float64)
         b = float(values["beta"]) if fixed_beta is None else float(fixed_beta)
-        ll = float(trajectory_log_likelihood(mdp, w, expert, generated, beta=b).sum())
+        Q = optimal_q(mdp, w)  # one solve per iteration serves every figure below
+        generated_counts = model_spec(model, likelihood="trajectory").data["generated_counts"]
+        ll = float(_log_likelihood_at(mdp, Q, expert_counts, generated_counts, b).sum())
         b_prev = b if b_prev is None else b_prev
-        ll_before = trajectory_log_likelihood(mdp, w_prev, expert, generated, beta=b_prev).sum()
+        ll_before = _log_likelihood_at(mdp, Q_prev, expert_counts, generated_counts, b_prev)
         rows["w"].append(w)
         rows["log_likelihood"].append(ll)
-        rows["log_likelihood_before_fit"].append(float(ll_before))
+        rows["log_likelihood_before_fit"].append(float(ll_before.sum()))
         rows["n_generated"].append(generated.n_trajectories)
-        rows["expert_agreement"].append(_expert_agreement(mdp, w, expert))
-        w_prev, b_prev = w, b
+        rows["expert_agreement"].append(_expert_agreement(mdp, Q, expert))
+        Q_prev, b_prev = Q, b
         logger.info(
             "iteration %d: n_generated=%d log_likelihood=%.4g w=%s",
             i, generated.n_trajectories, ll, np.array2string(w, precision=3),
@@ -462,7 +467,7 @@ def fit_trajectory_birl(
         if i == iterations:
             break
         new = sample_trajectories(
-            mdp, _policy_of(mdp, w, generator, generator_beta), n_trajectories=1,
+            mdp, _policy_of(mdp, Q, generator, generator_beta), n_trajectories=1,
             horizon=horizon, start_states=starts, rng=rng, first_id=generated.n_trajectories,
         )  # fmt: skip
         generated = _concat(generated, new)

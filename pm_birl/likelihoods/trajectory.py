@@ -177,10 +177,14 @@ def trajectory_log_likelihood(world, w, expert, generated, *, beta: float) -> np
     beta = check_positive("beta", beta)
     ce, _ = trajectory_counts(mdp, check_trajectories(mdp, expert, name="expert"))
     cg = _check_generated(mdp, generated)
-    Q = plan_optimal_q(mdp, w)
+    return _log_likelihood_at(mdp, plan_optimal_q(mdp, w), ce, cg, beta)
+
+
+def _log_likelihood_at(mdp, Q, expert_counts, generated_counts, beta: float) -> np.ndarray:
+    """:func:`trajectory_log_likelihood` from ``Q*`` (planner convention) and the counts."""
     Q = np.where(mdp.action_mask & ~mdp.terminal[:, None], Q, 0.0)
-    ze = np.tensordot(ce, Q, axes=([1, 2], [0, 1]))
-    zg = np.tensordot(cg, Q, axes=([1, 2], [0, 1]))
+    ze = np.tensordot(expert_counts, Q, axes=([1, 2], [0, 1]))
+    zg = np.tensordot(generated_counts, Q, axes=([1, 2], [0, 1]))
     logits = beta * np.concatenate([ze[:, None], np.broadcast_to(zg, (ze.size, zg.size))], 1)
     top = logits.max(axis=1, keepdims=True)
     lse = top[:, 0] + np.log(np.exp(logits - top).sum(axis=1))
