@@ -24,7 +24,13 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from pm_birl.planning.kernels import improve, is_greedy, policy_iteration, q_from_psi
+from pm_birl.planning.kernels import (
+    improve,
+    is_greedy,
+    policy_iteration,
+    q_from_psi,
+    tie_tolerance,
+)
 
 __all__ = [
     "PRIOR_CODES",
@@ -186,21 +192,6 @@ def log_likelihood(lik_kind, Q, beta, lik_index, lik_value, action_mask):
     if lik_kind == 1:
         return trajectory_loglik(Q, beta, lik_index, lik_value)
     raise ValueError("unknown likelihood code")
-
-
-@_jit
-def tie_tolerance(Q, tol, iterative):
-    """The tie tolerance of :func:`~pm_birl.planning.kernels.policy_iteration` for ``Q``."""
-    S, A = Q.shape
-    scale = 0.0
-    for s in range(S):
-        for a in range(A):
-            if np.isfinite(Q[s, a]) and abs(Q[s, a]) > scale:
-                scale = abs(Q[s, a])
-    atol = 1e-12 * (1.0 + scale)
-    if iterative:
-        atol += tol
-    return atol
 
 
 @_jit

@@ -31,6 +31,7 @@ __all__ = [
     "successor_features",
     "policy_iteration",
     "q_from_psi",
+    "tie_tolerance",
 ]
 
 _jit = numba.njit(cache=True, nogil=True)
@@ -393,6 +394,25 @@ def improve(Q, pi, action_mask, terminal, atol):
 
 
 @_jit
+def tie_tolerance(Q, tol, iterative):
+    """Tolerance below which two action values tie in policy improvement.
+
+    ``1e-12 * (1 + max |Q|)`` over the finite entries, plus ``tol`` when the policy values
+    come from the iterative (Gauss-Seidel) evaluation, whose error is bounded by ``tol``.
+    """
+    S, A = Q.shape
+    scale = 0.0
+    for s in range(S):
+        for a in range(A):
+            if np.isfinite(Q[s, a]) and abs(Q[s, a]) > scale:
+                scale = abs(Q[s, a])
+    atol = 1e-12 * (1.0 + scale)
+    if iterative:
+        atol += tol
+    return atol
+
+
+@_jit
 def policy_iteration(
     w, pi0, indptr, indices, probs, features, action_mask, terminal, discount,
     dense_max_states, tol, max_iter, max_policy_iter,
@@ -434,14 +454,7 @@ def policy_iteration(
         )
         psi = _lift(X, indptr, indices, probs, features, action_mask, terminal, discount)
         Q = q_from_psi(psi, w, action_mask, terminal)
-        scale = 0.0
-        for s in range(S):
-            for a in range(A):
-                if np.isfinite(Q[s, a]) and abs(Q[s, a]) > scale:
-                    scale = abs(Q[s, a])
-        atol = 1e-12 * (1.0 + scale)
-        if S > dense_max_states:
-            atol += tol
+        atol = tie_tolerance(Q, tol, S > dense_max_states)
         if improve(Q, pi, action_mask, terminal, atol) == 0:
             break
     return pi, psi, Q, steps
