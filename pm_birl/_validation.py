@@ -6,6 +6,7 @@ argument, the offending value (or first offending index) and the expected form.
 
 from __future__ import annotations
 
+import math
 import numbers
 
 import numpy as np
@@ -18,6 +19,9 @@ __all__ = [
     "check_discount",
     "check_positive",
     "check_fraction",
+    "check_int",
+    "is_int",
+    "is_real",
 ]
 
 
@@ -95,6 +99,23 @@ def check_discount(value, *, error: type[PMBirlError] = PMBirlError) -> float:
     if not (0.0 <= d < 1.0):
         raise error(f"`discount` must lie in [0, 1), got {value!r}")
     return d
+
+
+def is_int(value) -> bool:
+    """Whether ``value`` is an integer (Python or NumPy), booleans excluded."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def is_real(value) -> bool:
+    """Whether ``value`` is a finite real number (Python or NumPy), booleans excluded."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def check_int(name: str, value, *, lower: int, error: type[PMBirlError] = ParameterError) -> int:
+    """Return ``value`` as an int, refusing anything that is not an integer ``>= lower``."""
+    if not is_int(value) or value < lower:
+        raise error(f"`{name}` must be an int >= {lower}, got {value!r}")
+    return int(value)
 
 
 def check_positive(name: str, value, *, error: type[PMBirlError] = ParameterError) -> float:

@@ -35,6 +35,7 @@ import numpy as np
 import pymc as pm
 import xarray as xr
 
+from pm_birl._validation import is_int, is_real
 from pm_birl.demonstrations import Demonstrations, demonstrate
 from pm_birl.diagnostics import Diagnosis, diagnose
 from pm_birl.errors import ParameterError
@@ -90,16 +91,8 @@ ROLLOUT_BETAS = (0.2, 1.0, 5.0, 50.0)
 
 
 # --- field checks -----------------------------------------------------------------------
-def _is_int(v) -> bool:
-    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
-
-
-def _is_real(v) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
-
-
 def _is_option_value(v) -> bool:
-    return isinstance(v, str | bool) or _is_real(v)
+    return isinstance(v, str | bool) or is_real(v)
 
 
 def _options(v) -> tuple[tuple[str, Any], ...]:
@@ -123,7 +116,7 @@ def _is_weights(v) -> bool:
     if isinstance(v, str | bytes | dict) or not hasattr(v, "__len__"):
         return False
     arr = np.asarray(v, dtype=object)
-    return arr.ndim == 1 and arr.size > 0 and all(_is_real(x) for x in arr.tolist())
+    return arr.ndim == 1 and arr.size > 0 and all(is_real(x) for x in arr.tolist())
 
 
 @dataclass(frozen=True)
@@ -148,11 +141,11 @@ def _int_field(lower: int, *, optional: str | None = None) -> _Field:
     text = f"an int >= {lower}"
     if optional is not None:
         text = f"None ({optional}) or {text}"
-    return _Field(text, lambda v: _is_int(v) and v >= lower, int, optional is not None)
+    return _Field(text, lambda v: is_int(v) and v >= lower, int, optional is not None)
 
 
-_UNIT = _Field("a number in [0, 1)", lambda v: _is_real(v) and 0.0 <= v < 1.0, float)
-_POSITIVE = _Field("a finite number > 0", lambda v: _is_real(v) and v > 0.0, float)
+_UNIT = _Field("a number in [0, 1)", lambda v: is_real(v) and 0.0 <= v < 1.0, float)
+_POSITIVE = _Field("a finite number > 0", lambda v: is_real(v) and v > 0.0, float)
 
 #: The check of every field, by name; the model cards (:mod:`pm_birl.cards`) use them too.
 FIELDS: dict[str, _Field] = {
@@ -162,7 +155,7 @@ FIELDS: dict[str, _Field] = {
     "discount": _UNIT,
     "coverage": _Field(
         "a number in (0, 1] (None with n_trajectories)",
-        lambda v: _is_real(v) and 0.0 < v <= 1.0,
+        lambda v: is_real(v) and 0.0 < v <= 1.0,
         float,
         optional=True,
     ),

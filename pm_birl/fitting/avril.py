@@ -32,7 +32,7 @@ import pytensor.tensor as pt
 import xarray as xr
 from pymc.variational.updates import adam
 
-from pm_birl._validation import check_positive
+from pm_birl._validation import check_int, check_positive
 from pm_birl.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError, ParameterError, WorldError
 from pm_birl.fitting.fit import FitResult
@@ -351,12 +351,6 @@ def avril_loss(
 
 
 # --- input checks -----------------------------------------------------------------------
-def _check_int(name: str, value, *, lower: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lower:
-        raise ParameterError(f"`{name}` must be an int >= {lower}, got {value!r}")
-    return int(value)
-
-
 def _check_lam(value) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ParameterError(f"`lam` must be a finite number >= 0, got {value!r}")
@@ -497,9 +491,9 @@ def avril(
     beta = check_positive("beta", beta)
     lam = _check_lam(lam)
     prior_scale = check_positive("prior_scale", prior_scale)
-    n_steps = _check_int("n_steps", n_steps, lower=1)
+    n_steps = check_int("n_steps", n_steps, lower=1)
     learning_rate = check_positive("learning_rate", learning_rate)
-    n_draws = _check_int("n_draws", n_draws, lower=1)
+    n_draws = check_int("n_draws", n_draws, lower=1)
     rng = _check_seed(random_seed)
     coords = list(mdp.feature_names) if feature_coords is None else list(feature_coords)
     if len(coords) != mdp.n_features:

@@ -20,7 +20,7 @@ from collections.abc import Iterable
 import numpy as np
 import xarray as xr
 
-from pm_birl._validation import as_finite_float_array, check_discount
+from pm_birl._validation import as_finite_float_array, check_discount, check_int
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.mdp import CompiledMDP
 from pm_birl.worlds.graph import ControllerGraph, _csr_arrays, _graph_from_mdp
@@ -31,14 +31,6 @@ logger = logging.getLogger(__name__)
 
 #: Row and column offsets of the actions up, right, down, left.
 _MOVES = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]], dtype=np.int64)
-
-
-def _check_int(name: str, value, *, lower: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ParameterError(f"`{name}` must be an int >= {lower}, got {value!r}")
-    if value < lower:
-        raise ParameterError(f"`{name}` must be an int >= {lower}, got {value!r}")
-    return int(value)
 
 
 class GridWorld(ControllerGraph):
@@ -102,8 +94,8 @@ class GridWorld(ControllerGraph):
         *,
         goals: Iterable | None = None,
     ) -> None:
-        size = _check_int("size", size, lower=2)
-        K = _check_int("n_features", n_features, lower=1)
+        size = check_int("size", size, lower=2)
+        K = check_int("n_features", n_features, lower=1)
         if isinstance(slip, bool) or not isinstance(slip, numbers.Real):
             raise ParameterError(f"`slip` must be a number in [0, 1), got {slip!r}")
         slip = float(slip)
@@ -111,7 +103,7 @@ class GridWorld(ControllerGraph):
             raise ParameterError(f"`slip` must lie in [0, 1), got {slip!r}")
         discount = check_discount(discount, error=WorldError)
         if seed is not None:
-            seed = _check_int("seed", seed, lower=0)
+            seed = check_int("seed", seed, lower=0)
         S = size * size
         goal_idx = self._goal_indices(goals, size)
 

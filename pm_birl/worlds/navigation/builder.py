@@ -45,7 +45,7 @@ import networkx as nx
 import numpy as np
 import scipy.sparse as sp
 
-from pm_birl._validation import as_finite_float_array, check_discount
+from pm_birl._validation import as_finite_float_array, check_discount, check_int
 from pm_birl.errors import DemonstrationError, ParameterError, WorldError
 from pm_birl.mdp import CompiledMDP
 from pm_birl.planning import policy_iteration
@@ -423,12 +423,6 @@ class NavigationGraph:
 # ---------------------------------------------------------------------------------------
 # parameter checks
 # ---------------------------------------------------------------------------------------
-def _int_at_least(name: str, value, lower: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lower:
-        raise ParameterError(f"`{name}` must be an int >= {lower}, got {value!r}")
-    return int(value)
-
-
 def _probability(name: str, value, *, open_low: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ParameterError(f"`{name}` must be a number in [0, 1], got {value!r}")
@@ -837,7 +831,7 @@ def build_navigation_graph(
         "best_policy_probability": _probability(
             "best_policy_probability", best_policy_probability
         ),
-        "max_out_degree": _int_at_least("max_out_degree", max_out_degree, 1),
+        "max_out_degree": check_int("max_out_degree", max_out_degree, lower=1),
         "duration_range": _duration_range(duration_range, controller),
         "min_success": _probability("min_success", min_success, open_low=True),
         "heading": heading,
@@ -845,15 +839,15 @@ def build_navigation_graph(
         "time_feature": time_feature,
         "discount": check_discount(discount, error=ParameterError),
     }
-    max_vertices = _int_at_least("max_vertices", max_vertices, 3)
-    vertices_per_round = _int_at_least("vertices_per_round", vertices_per_round, 1)
-    samples_per_round = _int_at_least("samples_per_round", samples_per_round, 1)
-    max_rounds = _int_at_least("max_rounds", max_rounds, 0)
-    max_edges = _int_at_least("max_edges", max_edges, 1)
+    max_vertices = check_int("max_vertices", max_vertices, lower=3)
+    vertices_per_round = check_int("vertices_per_round", vertices_per_round, lower=1)
+    samples_per_round = check_int("samples_per_round", samples_per_round, lower=1)
+    max_rounds = check_int("max_rounds", max_rounds, lower=0)
+    max_edges = check_int("max_edges", max_edges, lower=1)
     demo_spacing = _positive("demo_spacing", demo_spacing)
     if n_initial is None:
         n_initial = 0 if demonstrations is not None else 30
-    n_initial = _int_at_least("n_initial", n_initial, 0)
+    n_initial = check_int("n_initial", n_initial, lower=0)
 
     b = _Builder(scene, controller, params=params, rng=gen)
     # 1. initial vertices

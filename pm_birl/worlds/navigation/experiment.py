@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import logging
 import math
-import numbers
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, fields
@@ -43,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from pm_birl._validation import is_int, is_real
 from pm_birl.errors import ParameterError
 from pm_birl.worlds.navigation.behaviours import (
     BEHAVIOURS,
@@ -89,14 +89,6 @@ SCENE_FEATURES: dict[str, tuple[str, ...]] = {
 
 
 # --- field checks ------------------------------------------------------------------------
-def _is_int(v) -> bool:
-    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
-
-
-def _is_real(v) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(float(v))
-
-
 @dataclass(frozen=True)
 class _Check:
     expected: str
@@ -107,14 +99,14 @@ class _Check:
 
 def _int_range(lo: int, hi: int | None = None) -> _Check:
     text = f"an integer >= {lo}" if hi is None else f"an integer in [{lo}, {hi}]"
-    return _Check(text, lambda v: _is_int(v) and v >= lo and (hi is None or v <= hi), int)
+    return _Check(text, lambda v: is_int(v) and v >= lo and (hi is None or v <= hi), int)
 
 
 def _choice(options: tuple[str, ...]) -> _Check:
     return _Check(f"one of {list(options)}", lambda v: isinstance(v, str) and v in options, str)
 
 
-_POSITIVE = _Check("a finite number > 0", lambda v: _is_real(v) and v > 0, float)
+_POSITIVE = _Check("a finite number > 0", lambda v: is_real(v) and v > 0, float)
 
 #: The check of every field of :class:`NavigationExperiment`, by name.
 CHECKS: dict[str, _Check] = {
@@ -131,13 +123,13 @@ CHECKS: dict[str, _Check] = {
     "n_initial": _int_range(0),
     "max_rounds": _int_range(0),
     "connection_radius": _POSITIVE,
-    "discount": _Check("a number in [0, 1)", lambda v: _is_real(v) and 0 <= v < 1, float),
+    "discount": _Check("a number in [0, 1)", lambda v: is_real(v) and 0 <= v < 1, float),
     "n_demonstrations": _int_range(1),
     "expert_beta": _Check(
         "None (the optimal expert) or a finite number > 0", _POSITIVE.ok, float, optional=True
     ),
     "horizon": _int_range(1),
-    "time_cost": _Check("a finite number >= 0", lambda v: _is_real(v) and v >= 0, float),
+    "time_cost": _Check("a finite number >= 0", lambda v: is_real(v) and v >= 0, float),
     "beta": _POSITIVE,
     "prior": _choice(PRIORS),
     "prior_scale": _POSITIVE,
