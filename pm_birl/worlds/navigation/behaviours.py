@@ -80,7 +80,6 @@ from pm_birl.demonstrations import Demonstrations
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.planning import as_mdp, boltzmann_policy, optimal_q
 from pm_birl.worlds.navigation.features import (
-    ALL_FEATURE_NAMES,
     relation_disturbance,
     slipstream_deficit,
     social_disturbance,
@@ -90,8 +89,8 @@ from pm_birl.worlds.navigation.presets import (
     airport,
     corridor,
     lobby,
-    reference_weights,
     street,
+    weights_from_costs,
 )
 from pm_birl.worlds.navigation.scene import People, Scene
 
@@ -187,10 +186,7 @@ def behaviour_weights(
     behaviour = _check_behaviour(behaviour)
     time_cost = _check_time_cost(time_cost)
     names = tuple(feature_names)
-    if behaviour in REFERENCE_COSTS:
-        w = reference_weights(behaviour, feature_names=names)
-    else:
-        w = _street_weights(behaviour, names)
+    w = weights_from_costs(behaviour, BEHAVIOUR_COSTS[behaviour], names)
     if "time" in names:
         w[names.index("time")] = -time_cost
     elif time_cost != 0:
@@ -198,23 +194,6 @@ def behaviour_weights(
             f"`time_cost` = {time_cost!r} needs a 'time' feature, but the features are {names}"
         )
     return w
-
-
-def _street_weights(behaviour: str, names: tuple[str, ...]) -> np.ndarray:
-    """``-STREET_COSTS[behaviour]`` ordered by ``names`` (checked as ``reference_weights``)."""
-    costs = STREET_COSTS[behaviour]
-    for nm in names:
-        if nm not in ALL_FEATURE_NAMES:
-            raise ParameterError(
-                f"`feature_names` holds unknown feature {nm!r}; expected names from "
-                f"{ALL_FEATURE_NAMES}"
-            )
-    missing = [nm for nm, c in costs.items() if c != 0 and nm not in names]
-    if missing:
-        raise ParameterError(
-            f"`feature_names` = {names} lacks {missing}, which behaviour {behaviour!r} weighs"
-        )
-    return np.array([-costs.get(nm, 0.0) for nm in names])
 
 
 def behaviours_for(feature_names: Sequence[str]) -> tuple[str, ...]:

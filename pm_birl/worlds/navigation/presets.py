@@ -28,7 +28,7 @@ import numpy as np
 
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.worlds.navigation.crowd import SocialForceModel
-from pm_birl.worlds.navigation.features import FEATURE_NAMES
+from pm_birl.worlds.navigation.features import ALL_FEATURE_NAMES, FEATURE_NAMES
 from pm_birl.worlds.navigation.scene import Circle, Flow, People, Rectangle, Scene, _as_rng
 
 __all__ = ["REFERENCE_COSTS", "reference_weights", "lobby", "corridor", "airport", "street"]
@@ -59,7 +59,7 @@ def reference_weights(behaviour: str, *, feature_names: Sequence[str] | None = N
     ----------
     behaviour : {"polite", "sociable", "rude", "merge", "no_merge"}
     feature_names : sequence of str, optional
-        Order the weights by these names (any of ``FEATURE_NAMES``); features the
+        Order the weights by these names (any of ``ALL_FEATURE_NAMES``); features the
         behaviour does not weigh get 0. By default the behaviour's three features.
 
     Returns
@@ -72,11 +72,26 @@ def reference_weights(behaviour: str, *, feature_names: Sequence[str] | None = N
         )
     costs = REFERENCE_COSTS[behaviour]
     names = tuple(costs) if feature_names is None else tuple(feature_names)
+    return weights_from_costs(behaviour, costs, names)
+
+
+def weights_from_costs(
+    behaviour: str, costs: dict[str, float], feature_names: Sequence[str]
+) -> np.ndarray:
+    """Reward weights ``w = -costs`` in the order of ``feature_names`` (0 where unweighed).
+
+    Raises
+    ------
+    ParameterError
+        If a name is not a feature (:data:`~pm_birl.worlds.navigation.features.ALL_FEATURE_NAMES`)
+        or ``feature_names`` lacks a feature that ``behaviour`` weighs.
+    """
+    names = tuple(feature_names)
     for nm in names:
-        if nm not in FEATURE_NAMES:
+        if nm not in ALL_FEATURE_NAMES:
             raise ParameterError(
                 f"`feature_names` holds unknown feature {nm!r}; expected names from "
-                f"{FEATURE_NAMES}"
+                f"{ALL_FEATURE_NAMES}"
             )
     missing = [nm for nm, c in costs.items() if c != 0 and nm not in names]
     if missing:
