@@ -25,7 +25,6 @@ import logging
 import math
 import numbers
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from os import PathLike
 from pathlib import Path
@@ -35,7 +34,7 @@ import numpy as np
 import pymc as pm
 import xarray as xr
 
-from pm_birl._validation import is_int, is_real
+from pm_birl._validation import Field, is_int, is_real
 from pm_birl.demonstrations import Demonstrations, demonstrate
 from pm_birl.diagnostics import Diagnosis, diagnose
 from pm_birl.errors import ParameterError
@@ -119,41 +118,24 @@ def _is_weights(v) -> bool:
     return arr.ndim == 1 and arr.size > 0 and all(is_real(x) for x in arr.tolist())
 
 
-@dataclass(frozen=True)
-class _Field:
-    """How one field of :class:`GridworldExperiment` is checked and normalised."""
-
-    expected: str
-    ok: Callable[[Any], bool]
-    convert: Callable[[Any], Any]
-    optional: bool = False
-
-    def __call__(self, name: str, value):
-        if value is None and self.optional:
-            return None
-        if not self.ok(value):
-            raise ParameterError(f"`{name}` must be {self.expected}, got {value!r}")
-        return self.convert(value)
-
-
-def _int_field(lower: int, *, optional: str | None = None) -> _Field:
+def _int_field(lower: int, *, optional: str | None = None) -> Field:
     """An int >= ``lower``; ``optional`` says what None means, when it is allowed."""
     text = f"an int >= {lower}"
     if optional is not None:
         text = f"None ({optional}) or {text}"
-    return _Field(text, lambda v: is_int(v) and v >= lower, int, optional is not None)
+    return Field(text, lambda v: is_int(v) and v >= lower, int, optional is not None)
 
 
-_UNIT = _Field("a number in [0, 1)", lambda v: is_real(v) and 0.0 <= v < 1.0, float)
-_POSITIVE = _Field("a finite number > 0", lambda v: is_real(v) and v > 0.0, float)
+_UNIT = Field("a number in [0, 1)", lambda v: is_real(v) and 0.0 <= v < 1.0, float)
+_POSITIVE = Field("a finite number > 0", lambda v: is_real(v) and v > 0.0, float)
 
 #: The check of every field, by name; the model cards (:mod:`pm_birl.cards`) use them too.
-FIELDS: dict[str, _Field] = {
+FIELDS: dict[str, Field] = {
     "size": _int_field(2),
     "n_features": _int_field(1),
     "slip": _UNIT,
     "discount": _UNIT,
-    "coverage": _Field(
+    "coverage": Field(
         "a number in (0, 1] (None with n_trajectories)",
         lambda v: is_real(v) and 0.0 < v <= 1.0,
         float,
@@ -161,16 +143,16 @@ FIELDS: dict[str, _Field] = {
     ),
     "n_trajectories": _int_field(1, optional="the state-coverage design"),
     "horizon": _int_field(1, optional="the state-coverage design"),
-    "expert_beta": _Field(
+    "expert_beta": Field(
         "None (the optimal expert) or a finite number > 0",
         _POSITIVE.ok,
         float,
         optional=True,
     ),
     "beta": _POSITIVE,
-    "prior": _Field(f"one of {list(PRIORS)}", lambda v: isinstance(v, str) and v in PRIORS, str),
+    "prior": Field(f"one of {list(PRIORS)}", lambda v: isinstance(v, str) and v in PRIORS, str),
     "prior_scale": _POSITIVE,
-    "w_true": _Field(
+    "w_true": Field(
         "None or a non-empty 1-D sequence of finite numbers, one per feature",
         _is_weights,
         lambda v: tuple(float(x) for x in np.asarray(v, dtype=object).tolist()),
@@ -180,40 +162,40 @@ FIELDS: dict[str, _Field] = {
     "tune": _int_field(0),
     "chains": _int_field(1),
     "cores": _int_field(1, optional="PyMC's default"),
-    "nuts_sampler": _Field(
+    "nuts_sampler": Field(
         f"None (PyMC's default) or one of {list(NUTS_SAMPLERS)}",
         lambda v: isinstance(v, str) and v in NUTS_SAMPLERS,
         str,
         optional=True,
     ),
-    "mass_matrix": _Field(
+    "mass_matrix": Field(
         f"None (low_rank with nutpie) or one of {list(MASS_MATRICES)} (nutpie only)",
         lambda v: isinstance(v, str) and v in MASS_MATRICES,
         str,
         optional=True,
     ),
     "seed": _int_field(0),
-    "likelihood": _Field(
+    "likelihood": Field(
         f"one of {list(LIKELIHOODS)}", lambda v: isinstance(v, str) and v in LIKELIHOODS, str
     ),
-    "method": _Field(
+    "method": Field(
         f"None (the likelihood's default) or one of {list(METHODS)}",
         lambda v: isinstance(v, str) and v in METHODS,
         str,
         optional=True,
     ),
-    "fit_options": _Field(
+    "fit_options": Field(
         "a mapping of option names to numbers, strings or booleans",
         _is_options,
         _options,
     ),
-    "rollout_betas": _Field(
+    "rollout_betas": Field(
         "a non-empty 1-D sequence of finite numbers > 0",
         lambda v: _is_weights(v) and all(x > 0 for x in np.asarray(v, dtype=object).tolist()),
         lambda v: tuple(float(x) for x in np.asarray(v, dtype=object).tolist()),
     ),
     "n_pairs": _int_field(1, optional="every strictly ordered pair"),
-    "normalize": _Field('None (no gauge) or "unit"', lambda v: v == "unit", str, optional=True),
+    "normalize": Field('None (no gauge) or "unit"', lambda v: v == "unit", str, optional=True),
     "iterations": _int_field(1),
 }
 

@@ -34,7 +34,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from os import PathLike
 from pathlib import Path
@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from pm_birl._validation import is_int, is_real
+from pm_birl._validation import Field, is_int, is_real
 from pm_birl.errors import ParameterError
 from pm_birl.worlds.navigation.behaviours import (
     BEHAVIOURS,
@@ -89,31 +89,23 @@ SCENE_FEATURES: dict[str, tuple[str, ...]] = {
 
 
 # --- field checks ------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Check:
-    expected: str
-    ok: Callable[[Any], bool]
-    convert: Callable[[Any], Any]
-    optional: bool = False
-
-
-def _int_range(lo: int, hi: int | None = None) -> _Check:
+def _int_range(lo: int, hi: int | None = None) -> Field:
     text = f"an integer >= {lo}" if hi is None else f"an integer in [{lo}, {hi}]"
-    return _Check(text, lambda v: is_int(v) and v >= lo and (hi is None or v <= hi), int)
+    return Field(text, lambda v: is_int(v) and v >= lo and (hi is None or v <= hi), int)
 
 
-def _choice(options: tuple[str, ...]) -> _Check:
-    return _Check(f"one of {list(options)}", lambda v: isinstance(v, str) and v in options, str)
+def _choice(options: tuple[str, ...]) -> Field:
+    return Field(f"one of {list(options)}", lambda v: isinstance(v, str) and v in options, str)
 
 
-_POSITIVE = _Check("a finite number > 0", lambda v: is_real(v) and v > 0, float)
+_POSITIVE = Field("a finite number > 0", lambda v: is_real(v) and v > 0, float)
 
 #: The check of every field of :class:`NavigationExperiment`, by name.
-CHECKS: dict[str, _Check] = {
+CHECKS: dict[str, Field] = {
     "behaviour": _choice(BEHAVIOURS),
     "scene": _choice(SCENES),
     "seed": _int_range(0),
-    "crossing_pair": _Check(
+    "crossing_pair": Field(
         "None (True on the lobby, False elsewhere) or a bool (True on the lobby only)",
         lambda v: isinstance(v, bool),
         bool,
@@ -123,13 +115,13 @@ CHECKS: dict[str, _Check] = {
     "n_initial": _int_range(0),
     "max_rounds": _int_range(0),
     "connection_radius": _POSITIVE,
-    "discount": _Check("a number in [0, 1)", lambda v: is_real(v) and 0 <= v < 1, float),
+    "discount": Field("a number in [0, 1)", lambda v: is_real(v) and 0 <= v < 1, float),
     "n_demonstrations": _int_range(1),
-    "expert_beta": _Check(
+    "expert_beta": Field(
         "None (the optimal expert) or a finite number > 0", _POSITIVE.ok, float, optional=True
     ),
     "horizon": _int_range(1),
-    "time_cost": _Check("a finite number >= 0", lambda v: is_real(v) and v >= 0, float),
+    "time_cost": Field("a finite number >= 0", lambda v: is_real(v) and v >= 0, float),
     "beta": _POSITIVE,
     "prior": _choice(PRIORS),
     "prior_scale": _POSITIVE,
@@ -138,17 +130,6 @@ CHECKS: dict[str, _Check] = {
     "n_uniform": _int_range(1),
     "map_jacobian": _choice(MAP_JACOBIAN),
 }
-
-
-def _check_field(name: str, value):
-    chk = CHECKS[name]
-    if value is None and chk.optional:
-        return None
-    if not chk.ok(value):
-        raise ParameterError(
-            f"NavigationExperiment `{name}` must be {chk.expected}, got {value!r}"
-        )
-    return chk.convert(value)
 
 
 # --- the experiment ------------------------------------------------------------------------
@@ -245,7 +226,11 @@ class NavigationExperiment:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            object.__setattr__(self, f.name, _check_field(f.name, getattr(self, f.name)))
+            object.__setattr__(
+                self,
+                f.name,
+                CHECKS[f.name](f.name, getattr(self, f.name), owner="NavigationExperiment"),
+            )
         if self.crossing_pair is None:
             object.__setattr__(self, "crossing_pair", self.scene == "lobby")
         elif self.crossing_pair and self.scene != "lobby":
