@@ -26,6 +26,7 @@ __all__ = [
     "is_int",
     "is_real",
     "Field",
+    "check_weights",
 ]
 
 
@@ -138,6 +139,18 @@ class Field:
             where = f"{owner} `{name}`" if owner else f"`{name}`"
             raise ParameterError(f"{where} must be {self.expected}, got {value!r}")
         return self.convert(value)
+
+
+def check_weights(name: str, w, feature_names) -> np.ndarray:
+    """Reward weights ``w`` as a finite float array with one entry per feature name."""
+    w = as_finite_float_array(name, w, ndim=1, error=ParameterError)
+    names = list(feature_names)
+    if w.shape[0] != len(names):
+        raise ParameterError(
+            f"`{name}` must have shape ({len(names)},), one weight per feature {names}, "
+            f"got shape {w.shape}"
+        )
+    return w
 
 
 def check_int(name: str, value, *, lower: int, error: type[PMBirlError] = ParameterError) -> int:

@@ -23,7 +23,7 @@ import numpy as np
 import xarray as xr
 
 from pm_birl import planning
-from pm_birl._validation import as_finite_float_array, as_index_array
+from pm_birl._validation import as_finite_float_array, as_index_array, check_weights
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.mdp import CompiledMDP
 
@@ -47,13 +47,7 @@ VALUE_RTOL = 1e-9
 
 # --- input checks -----------------------------------------------------------------------
 def _weights(mdp: CompiledMDP, name: str, w) -> np.ndarray:
-    w = as_finite_float_array(name, w, ndim=1, error=ParameterError)
-    if w.shape[0] != mdp.n_features:
-        raise ParameterError(
-            f"`{name}` must have shape ({mdp.n_features},), one weight per feature "
-            f"{list(mdp.feature_names)}, got shape {w.shape}"
-        )
-    return w
+    return check_weights(name, w, mdp.feature_names)
 
 
 def _start_states(mdp: CompiledMDP, start_states) -> np.ndarray:

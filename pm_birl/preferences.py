@@ -22,7 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 import xarray as xr
 
-from pm_birl._validation import as_finite_float_array, as_index_array
+from pm_birl._validation import as_finite_float_array, as_index_array, check_weights
 from pm_birl.demonstrations import Demonstrations, _count_discount
 from pm_birl.errors import DemonstrationError, ParameterError
 from pm_birl.mdp import CompiledMDP
@@ -265,13 +265,7 @@ class Preferences:
 
     def returns(self, w) -> np.ndarray:
         """Return ``R(tau_i) = w . Phi_i`` of each trajectory, shape ``(n_trajectories,)``."""
-        w = as_finite_float_array("w", w, ndim=1, error=ParameterError)
-        if w.shape[0] != len(self._feature_names):
-            raise ParameterError(
-                f"`w` must have shape ({len(self._feature_names)},), one weight per feature "
-                f"{list(self._feature_names)}, got shape {w.shape}"
-            )
-        return self._counts @ w
+        return self._counts @ check_weights("w", w, self._feature_names)
 
     def check(self, world) -> Preferences:
         """Check that ``world`` is the world of these preferences; return ``self``.
@@ -655,12 +649,7 @@ def rank_by_return(
         raise DemonstrationError(
             f"`trajectories` holds {len(trajs)} trajectory; ranking needs at least two"
         )
-    w = as_finite_float_array("w", w, ndim=1, error=ParameterError)
-    if w.shape[0] != mdp.n_features:
-        raise ParameterError(
-            f"`w` must have shape ({mdp.n_features},), one weight per feature "
-            f"{list(mdp.feature_names)}, got shape {w.shape}"
-        )
+    w = check_weights("w", w, mdp.feature_names)
     R = _feature_counts(mdp, trajs, gamma) @ w
     i, j = np.triu_indices(len(trajs), k=1)
     tol = TIE_RTOL * (1.0 + float(np.max(np.abs(R))))

@@ -37,6 +37,7 @@ from pm_birl.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError, ParameterError, WorldError
 from pm_birl.fitting.fit import FitResult
 from pm_birl.mdp import CompiledMDP
+from pm_birl.planning import as_mdp
 
 __all__ = ["REWARD_FORMS", "TD_PAIRS", "TDTerms", "avril", "avril_loss", "loss_data", "td_terms"]
 
@@ -115,15 +116,11 @@ class TDTerms:
 
 
 def _as_mdp(world) -> CompiledMDP:
-    if isinstance(world, CompiledMDP):
-        return world
-    mdp = getattr(world, "mdp", None)
-    if isinstance(mdp, CompiledMDP):
-        return mdp
-    raise WorldError(
-        "`world` must be a pm_birl world (GridWorld, ControllerGraph) or a CompiledMDP, "
-        f"got {type(world).__name__}"
-    )
+    """:func:`pm_birl.planning.as_mdp`, raising :class:`WorldError` (AVRIL's contract)."""
+    try:
+        return as_mdp(world)
+    except TypeError as exc:
+        raise WorldError(str(exc)) from None
 
 
 def td_terms(mdp: CompiledMDP, demos: Demonstrations, *, pairs: str = "all") -> TDTerms:

@@ -19,7 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from pm_birl._validation import as_finite_float_array, as_index_array
+from pm_birl._validation import as_finite_float_array, as_index_array, check_weights
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.mdp import CompiledMDP
 from pm_birl.planning import kernels
@@ -82,13 +82,7 @@ def as_mdp(world) -> CompiledMDP:
 
 
 def _weights(mdp: CompiledMDP, w) -> np.ndarray:
-    w = as_finite_float_array("w", w, ndim=1, error=ParameterError)
-    if w.shape[0] != mdp.n_features:
-        raise ParameterError(
-            f"`w` must have shape ({mdp.n_features},), one weight per feature "
-            f"{list(mdp.feature_names)}, got shape {w.shape}"
-        )
-    return w
+    return check_weights("w", w, mdp.feature_names)
 
 
 def _policy(mdp: CompiledMDP, policy) -> np.ndarray:
