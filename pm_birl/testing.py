@@ -3,7 +3,9 @@
 * :func:`random_mdp` draws a random sparse tabular MDP as a :class:`~pm_birl.mdp.CompiledMDP`;
 * :func:`dense_optimal_q` is an independent reference: policy iteration with NumPy dense
   linear algebra on the full ``P[s, a, s']`` tensor, sharing no code with the planner;
-* :func:`dense_transitions` expands the CSR transitions to that tensor.
+* :func:`dense_transitions` expands the CSR transitions to that tensor;
+* :class:`DiskScene` is a minimal navigation scene (one disc obstacle, two features) with
+  the interface the controllers and the controller-graph builder need.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import numpy as np
 
 from pm_birl.mdp import CompiledMDP
 
-__all__ = ["random_mdp", "dense_transitions", "dense_optimal_q", "away_from_ties"]
+__all__ = ["random_mdp", "dense_transitions", "dense_optimal_q", "away_from_ties", "DiskScene"]
 
 
 def random_mdp(
@@ -129,3 +131,74 @@ def away_from_ties(mdp: CompiledMDP, w, *, margin: float = 1e-4) -> bool:
         return True
     q = np.sort(np.where(mdp.action_mask, Q, -np.inf)[live], axis=1)
     return bool(np.all(q[:, -1] - q[:, -2] > margin))
+
+
+class DiskScene:
+    """A 10 m x 10 m navigation scene with one disc obstacle, for testing controllers and
+    graph builders without the full :class:`~pm_birl.worlds.navigation.Scene`.
+
+    It has the duck-typed interface of
+    :func:`~pm_birl.worlds.navigation.builder.build_navigation_graph`: ``area``, ``start``
+    ``(1, 1, 0)``, ``goal`` ``(9, 9)``, ``goal_radius``, ``robot_radius``,
+    ``feature_names`` ``("proximity", "time")``, ``is_free``, ``sample_free``,
+    ``feature_rates`` and ``path_features``.
+
+    Parameters
+    ----------
+    centre : (float, float), default (5, 5)
+        Centre of the disc obstacle (m).
+    radius : float, default 1.5
+        Its radius (m).
+    robot_radius : float, default 0.2
+    wall : bool, default False
+        Also block the band ``|x - 5| < 0.5`` over the whole height, so that the goal is
+        unreachable from the start.
+
+    Notes
+    -----
+    The features are ``proximity = exp(-d)``, ``d`` the distance to the disc's edge, and
+    ``time = 1`` per second, integrated by the trapezoid rule.
+    """
+
+    def __init__(self, *, centre=(5.0, 5.0), radius=1.5, robot_radius=0.2, wall=False):
+        self.area = (10.0, 10.0)
+        self.start = np.array([1.0, 1.0, 0.0])
+        self.goal = np.array([9.0, 9.0])
+        self.goal_radius = 0.3
+        self.robot_radius = robot_radius
+        self.feature_names = ("proximity", "time")
+        self.centre = np.asarray(centre, dtype=float)
+        self.radius = radius
+        self.wall = wall
+
+    def is_free(self, xy, *, margin=0.0):
+        """``(N, 2)`` points -> ``(N,)`` bool: in the area and clear of the obstacles by
+        ``robot_radius + margin``."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        c = self.robot_radius + margin
+        w, h = self.area
+        inside = (xy[:, 0] >= 0) & (xy[:, 0] <= w) & (xy[:, 1] >= 0) & (xy[:, 1] <= h)
+        free = inside & (np.hypot(*(xy - self.centre).T) >= self.radius + c)
+        if self.wall:
+            free &= np.abs(xy[:, 0] - 5.0) >= 0.5 + c
+        return free
+
+    def sample_free(self, n, *, rng):
+        """``n`` uniform free points, shape ``(n, 2)``."""
+        gen = np.random.default_rng(rng)
+        out = np.empty((0, 2))
+        while out.shape[0] < n:
+            xy = gen.uniform((0, 0), self.area, size=(2 * n + 8, 2))
+            out = np.concatenate([out, xy[self.is_free(xy)]])
+        return out[:n]
+
+    def feature_rates(self, poses):
+        """``(T, 3)`` poses -> ``(T, 2)`` rates of proximity and time."""
+        poses = np.asarray(poses, dtype=float)
+        d = np.hypot(*(poses[:, :2] - self.centre).T) - self.radius
+        return np.column_stack([np.exp(-d), np.ones(len(poses))])
+
+    def path_features(self, path, dt):
+        """The rates integrated along ``path`` (trapezoid rule, step ``dt``), shape ``(2,)``."""
+        r = self.feature_rates(path)
+        return dt * (r.sum(axis=0) - 0.5 * (r[0] + r[-1]))

@@ -115,3 +115,17 @@ def test_away_from_ties():
     # random continuous features are generically away from ties
     mdp = random_mdp(20, 3, 3, rng=2)
     assert away_from_ties(mdp, np.array([1.0, -0.5, 2.0]), margin=1e-6)
+
+
+def test_disk_scene_is_a_small_navigation_scene():
+    from pm_birl.testing import DiskScene
+
+    scene = DiskScene()
+    assert scene.is_free([[1.0, 1.0], [5.0, 5.0], [-1.0, 2.0]]).tolist() == [True, False, False]
+    assert DiskScene(wall=True).is_free([[5.2, 9.5]]).tolist() == [False]
+    pts = scene.sample_free(50, rng=0)
+    assert pts.shape == (50, 2) and scene.is_free(pts).all()
+    path = np.column_stack([np.linspace(1, 3, 11), np.ones(11), np.zeros(11)])
+    proximity, time = scene.path_features(path, 0.1)
+    assert time == pytest.approx(1.0)  # 10 steps of 0.1 s
+    assert 0.0 < proximity < 1.0

@@ -15,54 +15,13 @@ from matplotlib.axes import Axes  # noqa: E402
 
 from pm_birl.errors import DemonstrationError, ParameterError, WorldError  # noqa: E402
 from pm_birl.planning import as_mdp, optimal_policy, policy_evaluation  # noqa: E402
+from pm_birl.testing import DiskScene  # noqa: E402
 from pm_birl.worlds.navigation.builder import (  # noqa: E402
     NavigationGraph,
     build_navigation_graph,
 )
 from pm_birl.worlds.navigation.controllers import POSQController, wrap_angle  # noqa: E402
 from pm_birl.worlds.navigation.presets import airport, corridor, lobby  # noqa: E402
-
-
-class DiskScene:
-    """Test double: 10 m x 10 m, one disc obstacle (or a wall), features proximity and time."""
-
-    def __init__(self, *, wall: bool = False):
-        self.area = (10.0, 10.0)
-        self.start = np.array([1.0, 1.0, 0.0])
-        self.goal = np.array([9.0, 9.0])
-        self.goal_radius = 0.3
-        self.robot_radius = 0.2
-        self.feature_names = ("proximity", "time")
-        self.centre = np.array([5.0, 5.0])
-        self.radius = 1.5
-        self.wall = wall
-
-    def is_free(self, xy, *, margin=0.0):
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        c = self.robot_radius + margin
-        inside = (xy[:, 0] >= 0) & (xy[:, 0] <= 10) & (xy[:, 1] >= 0) & (xy[:, 1] <= 10)
-        free = inside & (np.hypot(*(xy - self.centre).T) >= self.radius + c)
-        if self.wall:  # x in [4.5, 5.5] blocked over the whole height
-            free &= np.abs(xy[:, 0] - 5.0) >= 0.5 + c
-        return free
-
-    def sample_free(self, n, *, rng):
-        gen = np.random.default_rng(rng)
-        out = np.empty((0, 2))
-        while out.shape[0] < n:
-            xy = gen.uniform((0, 0), self.area, size=(2 * n + 8, 2))
-            out = np.concatenate([out, xy[self.is_free(xy)]])
-        return out[:n]
-
-    def feature_rates(self, poses):
-        poses = np.asarray(poses, dtype=float)
-        d = np.hypot(*(poses[:, :2] - self.centre).T) - self.radius
-        return np.column_stack([np.exp(-d), np.ones(len(poses))])
-
-    def path_features(self, path, dt):
-        r = self.feature_rates(path)
-        return dt * (r.sum(axis=0) - 0.5 * (r[0] + r[-1]))
-
 
 # 60 vertices bridge the 10 m scene with 2.2 m controllers (the 1.8 m default needs ~150)
 SMALL = {"max_vertices": 60, "n_initial": 20, "connection_radius": 2.2}

@@ -7,45 +7,8 @@ import numpy as np
 import pytest
 
 from pm_birl.errors import ParameterError
+from pm_birl.testing import DiskScene
 from pm_birl.worlds.navigation.controllers import POSQController, wrap_angle
-
-
-class DiskScene:
-    """Test double: a 10 m x 10 m area, one disc obstacle, two simple features."""
-
-    def __init__(self, *, centre=(5.0, 5.0), radius=1.5, robot_radius=0.2):
-        self.area = (10.0, 10.0)
-        self.start = np.array([1.0, 1.0, 0.0])
-        self.goal = np.array([9.0, 9.0])
-        self.goal_radius = 0.3
-        self.robot_radius = robot_radius
-        self.feature_names = ("proximity", "time")
-        self.centre = np.asarray(centre, dtype=float)
-        self.radius = radius
-
-    def is_free(self, xy, *, margin=0.0):
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        c = self.robot_radius + margin
-        w, h = self.area
-        inside = (xy[:, 0] >= 0) & (xy[:, 0] <= w) & (xy[:, 1] >= 0) & (xy[:, 1] <= h)
-        return inside & (np.hypot(*(xy - self.centre).T) >= self.radius + c)
-
-    def sample_free(self, n, *, rng):
-        gen = np.random.default_rng(rng)
-        out = np.empty((0, 2))
-        while out.shape[0] < n:
-            xy = gen.uniform((0, 0), self.area, size=(2 * n + 8, 2))
-            out = np.concatenate([out, xy[self.is_free(xy)]])
-        return out[:n]
-
-    def feature_rates(self, poses):
-        poses = np.asarray(poses, dtype=float)
-        d = np.hypot(*(poses[:, :2] - self.centre).T) - self.radius
-        return np.column_stack([np.exp(-d), np.ones(len(poses))])
-
-    def path_features(self, path, dt):
-        r = self.feature_rates(path)
-        return dt * (r.sum(axis=0) - 0.5 * (r[0] + r[-1]))
 
 
 @pytest.mark.parametrize(
