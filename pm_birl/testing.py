@@ -4,6 +4,9 @@
 * :func:`dense_optimal_q` is an independent reference: policy iteration with NumPy dense
   linear algebra on the full ``P[s, a, s']`` tensor, sharing no code with the planner;
 * :func:`dense_transitions` expands the CSR transitions to that tensor;
+* :func:`away_from_ties` and :func:`tie_free_weights` pick weights where ``Q*`` is
+  differentiable;
+* :func:`branching_graph` is a small controller graph with two routes to its goal;
 * :class:`DiskScene` is a minimal navigation scene (one disc obstacle, two features) with
   the interface the controllers and the controller-graph builder need.
 """
@@ -14,7 +17,15 @@ import numpy as np
 
 from pm_birl.mdp import CompiledMDP
 
-__all__ = ["random_mdp", "dense_transitions", "dense_optimal_q", "away_from_ties", "DiskScene"]
+__all__ = [
+    "random_mdp",
+    "dense_transitions",
+    "dense_optimal_q",
+    "away_from_ties",
+    "tie_free_weights",
+    "branching_graph",
+    "DiskScene",
+]
 
 
 def random_mdp(
@@ -131,6 +142,48 @@ def away_from_ties(mdp: CompiledMDP, w, *, margin: float = 1e-4) -> bool:
         return True
     q = np.sort(np.where(mdp.action_mask, Q, -np.inf)[live], axis=1)
     return bool(np.all(q[:, -1] - q[:, -2] > margin))
+
+
+def tie_free_weights(
+    mdp: CompiledMDP, n: int = 1, *, rng, scale: float = 1.0, margin: float = 1e-4
+) -> list[np.ndarray]:
+    """``n`` random weight vectors ``scale * N(0, I)`` that are :func:`away_from_ties`.
+
+    Candidates are drawn from ``numpy.random.default_rng(rng)`` and kept in order until
+    ``n`` pass, so a seed gives the same points every time.
+    """
+    gen = np.random.default_rng(rng)
+    out: list[np.ndarray] = []
+    while len(out) < n:
+        w = scale * gen.normal(size=mdp.n_features)
+        if away_from_ties(mdp, w, margin=margin):
+            out.append(w)
+    return out
+
+
+def branching_graph():
+    """A 6-vertex controller graph with two routes to the goal, for trajectory tests.
+
+    ``0 -> {1, 2}``; ``1 -> {3, 0}``; ``2 -> 3`` (slips to ``5`` with probability 0.2);
+    ``3 -> {5, 4}``; ``4 -> 5``; ``5`` is terminal. Two features per vertex, discount 0.9.
+
+    Returns
+    -------
+    ControllerGraph
+    """
+    from pm_birl.worlds.graph import ControllerGraph
+
+    S, A = 6, 2
+    P = np.zeros((S, A, S))
+    P[0, 0, 1] = P[0, 1, 2] = 1.0
+    P[1, 0, 3] = P[1, 1, 0] = 1.0
+    P[2, 0, [3, 5]] = [0.8, 0.2]
+    P[3, 0, 5] = P[3, 1, 4] = 1.0
+    P[4, 0, 5] = 1.0
+    feats = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]])
+    terminal = np.zeros(S, dtype=bool)
+    terminal[5] = True
+    return ControllerGraph.from_arrays(P, feats, 0.9, terminal=terminal)
 
 
 class DiskScene:

@@ -129,3 +129,22 @@ def test_disk_scene_is_a_small_navigation_scene():
     proximity, time = scene.path_features(path, 0.1)
     assert time == pytest.approx(1.0)  # 10 steps of 0.1 s
     assert 0.0 < proximity < 1.0
+
+
+def test_tie_free_weights_are_seeded_and_away_from_ties():
+    from pm_birl.testing import tie_free_weights
+
+    mdp = random_mdp(10, 3, 3, n_terminal=1, drop_actions=True, rng=5)
+    ws = tie_free_weights(mdp, 4, rng=7, scale=2.0, margin=1e-3)
+    assert len(ws) == 4 and all(away_from_ties(mdp, w, margin=1e-3) for w in ws)
+    again = tie_free_weights(mdp, 4, rng=7, scale=2.0, margin=1e-3)
+    np.testing.assert_array_equal(np.array(ws), np.array(again))
+
+
+def test_branching_graph_has_two_routes_to_its_goal():
+    from pm_birl.testing import branching_graph
+
+    mdp = branching_graph().mdp
+    assert (mdp.n_states, mdp.n_actions, mdp.n_features) == (6, 2, 2)
+    assert mdp.terminal.tolist() == [False] * 5 + [True]
+    assert mdp.action_mask[0].all() and not mdp.action_mask[2, 1]

@@ -10,21 +10,7 @@ from pm_birl.fitting.trajectory import fit_trajectory_birl, sample_trajectories
 from pm_birl.likelihoods.spec import model_spec
 from pm_birl.likelihoods.trajectory import check_trajectories
 from pm_birl.planning import uniform_policy
-
-
-def small_graph():
-    """0 -> {1, 2}; 1 -> {3, 0}; 2 -> 3 (slips to 5); 3 -> {5, 4}; 4 -> 5; 5 terminal."""
-    S, A = 6, 2
-    P = np.zeros((S, A, S))
-    P[0, 0, 1] = P[0, 1, 2] = 1.0
-    P[1, 0, 3] = P[1, 1, 0] = 1.0
-    P[2, 0, [3, 5]] = [0.8, 0.2]
-    P[3, 0, 5] = P[3, 1, 4] = 1.0
-    P[4, 0, 5] = 1.0
-    feats = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]])
-    terminal = np.zeros(S, dtype=bool)
-    terminal[5] = True
-    return pm_birl.ControllerGraph.from_arrays(P, feats, 0.9, terminal=terminal)
+from pm_birl.testing import branching_graph
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +63,7 @@ def test_history_and_posterior_layout(grid_fit):
 
 
 def test_controller_graph_fit_is_seeded_and_prefers_the_expert_path():
-    world = small_graph()
+    world = branching_graph()
     w_true = np.array([-1.0, 2.0])
     expert = pm_birl.demonstrate(world, w_true, n_trajectories=4, horizon=6, rng=3)
     kw = dict(iterations=4, n_initial=3, beta=1.0, random_seed=4)
@@ -95,7 +81,7 @@ def test_controller_graph_fit_is_seeded_and_prefers_the_expert_path():
 
 
 def test_boltzmann_generator_and_world_starts():
-    world = small_graph()
+    world = branching_graph()
     expert = pm_birl.demonstrate(world, [-1.0, 2.0], n_trajectories=3, horizon=6, rng=5)
     res = fit_trajectory_birl(
         world, expert, iterations=2, n_initial=2, generator="boltzmann", generator_beta=2.0,
@@ -106,7 +92,7 @@ def test_boltzmann_generator_and_world_starts():
 
 
 def test_sample_trajectories_follow_the_graph():
-    world = small_graph()
+    world = branching_graph()
     demos = sample_trajectories(
         world, uniform_policy(world), n_trajectories=20, horizon=5, rng=7, first_id=3
     )
@@ -116,7 +102,7 @@ def test_sample_trajectories_follow_the_graph():
 
 
 def test_bad_input_raises_named_errors():
-    world = small_graph()
+    world = branching_graph()
     expert = pm_birl.demonstrate(world, [-1.0, 2.0], n_trajectories=2, horizon=4, rng=8)
     with pytest.raises(ParameterError, match=r"`iterations` must be an integer >= 1, got 0"):
         fit_trajectory_birl(world, expert, iterations=0)

@@ -18,7 +18,7 @@ import pm_birl
 from pm_birl.errors import DemonstrationError, ParameterError, PMBirlError
 from pm_birl.ops import OptimalQ
 from pm_birl.priors import PRIORS
-from pm_birl.testing import away_from_ties, dense_optimal_q, random_mdp
+from pm_birl.testing import away_from_ties, dense_optimal_q, random_mdp, tie_free_weights
 
 SAMPLE_KW = dict(progressbar=False, compute_convergence_checks=False)
 DATA_NAMES = (
@@ -52,16 +52,6 @@ def hand_loglik_per_demo(mdp, demos, w, beta):
 
 def hand_loglik(mdp, demos, w, beta):
     return float(hand_loglik_per_demo(mdp, demos, w, beta).sum())
-
-
-def tie_free(mdp, seed, n=1, scale=1.0):
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < n:
-        w = scale * rng.normal(size=mdp.n_features)
-        if away_from_ties(mdp, w, margin=1e-4):
-            out.append(w)
-    return out
 
 
 def world_values(world, demos):
@@ -114,7 +104,7 @@ def test_random_world_coords_fall_back_to_action_slots():
 def test_logp_equals_hand_computation_with_normal_prior(make_world):
     world = make_world()
     mdp = world.mdp if hasattr(world, "mdp") else world
-    demos = pm_birl.demonstrate(world, tie_free(mdp, 42)[0], beta=2.0, rng=2)
+    demos = pm_birl.demonstrate(world, tie_free_weights(mdp, rng=42)[0], beta=2.0, rng=2)
     beta, scale = 3.0, 1.5
     model = pm_birl.boltzmann_model(world, demos, beta=beta, prior_scale=scale)
     logp = model.compile_logp()
@@ -124,7 +114,7 @@ def test_logp_equals_hand_computation_with_normal_prior(make_world):
         return hand_loglik(mdp, demos, x, beta) + stats.norm(0, scale).logpdf(x).sum()
 
     eps = 1e-6
-    for w in tie_free(mdp, 43, n=4):
+    for w in tie_free_weights(mdp, 4, rng=43):
         np.testing.assert_allclose(logp({"w": w}), hand(w), rtol=1e-10)
         # the gradient too (dropped actions give -inf logits in the random world)
         fd = [(hand(w + eps * e) - hand(w - eps * e)) / (2 * eps) for e in np.eye(len(w))]
@@ -182,7 +172,7 @@ def test_logp_and_gradient_stay_finite_when_a_demonstrated_action_is_very_unlike
     """
     world = grid()
     mdp = world.mdp
-    w_true = tie_free(mdp, 44)[0]
+    w_true = tie_free_weights(mdp, rng=44)[0]
     demos = pm_birl.demonstrate(world, w_true, rng=5)  # optimal demonstrator
     beta, scale = 3.0, 1.5  # the model of the hand-computation test: its graphs are cached
     model = pm_birl.boltzmann_model(world, demos, beta=beta, prior_scale=scale)
@@ -309,7 +299,7 @@ def test_set_data_changes_the_logp_without_recompiling(two_grids):
     (g1, d1), (g2, d2) = two_grids
     model = pm_birl.boltzmann_model(g1, d1, beta=3.0, prior_scale=1.5)
     logp = model.compile_logp()
-    points = [{"w": w} for w in tie_free(g1.mdp, 45, n=3)]
+    points = [{"w": w} for w in tie_free_weights(g1.mdp, 3, rng=45)]
     before = [logp(p) for p in points]
     with model:
         pm.set_data(world_values(g2, d2))
@@ -359,7 +349,7 @@ def test_nutpie_with_data_samples_the_other_world(fitted):
 
     # the compiled function now evaluates the second world, the original still the first
     eps = 1e-6
-    for w in tie_free(world2, 48, n=3):
+    for w in tie_free_weights(world2, 3, rng=48):
         lp, g = _nutpie_logp(swapped, w)
         np.testing.assert_allclose(lp, hand(world2, demos2, w), rtol=1e-10)
         fd = [(hand(world2, demos2, w + eps * e) - hand(world2, demos2, w - eps * e)) / (2 * eps)

@@ -17,7 +17,7 @@ from pm_birl.likelihoods.trajectory import (
     trajectory_log_likelihood,
     trajectory_model,
 )
-from pm_birl.testing import away_from_ties, dense_optimal_q, random_mdp
+from pm_birl.testing import dense_optimal_q, random_mdp, tie_free_weights
 
 
 def grid():
@@ -46,16 +46,6 @@ def small_graph():
     )
 
 
-def tie_free(mdp, seed, n=1):
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < n:
-        w = rng.normal(size=mdp.n_features)
-        if away_from_ties(mdp, w, margin=1e-4):
-            out.append(w)
-    return out
-
-
 def mdp_of(world):
     return world.mdp if hasattr(world, "mdp") else world
 
@@ -78,7 +68,7 @@ def reference_loglik(mdp, w, expert, generated, beta):
 
 def data_for(world, seed, n_expert=3, n_gen=4, horizon=6):
     mdp = mdp_of(world)
-    w = tie_free(mdp, seed)[0]
+    w = tie_free_weights(mdp, rng=seed)[0]
     expert = pm_birl.demonstrate(world, w, n_trajectories=n_expert, horizon=horizon, rng=seed)
     generated = pm_birl.demonstrate(
         world, -w, beta=1.0, n_trajectories=n_gen, horizon=horizon, rng=seed + 1
@@ -120,7 +110,7 @@ def test_logp_equals_the_formula(make_world):
     model = trajectory_model(world, expert, generated, beta=beta, prior_scale=scale)
     logp = model.compile_logp()
     pointwise = model.compile_logp(vars=model.observed_RVs, sum=False)
-    for w in tie_free(mdp, 6, n=3):
+    for w in tie_free_weights(mdp, 3, rng=6):
         ref = reference_loglik(mdp, w, expert, generated, beta)
         np.testing.assert_allclose(pointwise({"w": w})[0], ref, rtol=1e-10, atol=1e-12)
         expected = ref.sum() + stats.norm(0, scale).logpdf(w).sum()
@@ -147,7 +137,7 @@ def test_gradient_matches_finite_differences():
         )
 
     eps = 1e-6
-    for w in tie_free(mdp, 8, n=2):
+    for w in tie_free_weights(mdp, 2, rng=8):
         fd = [(f(w + eps * e) - f(w - eps * e)) / (2 * eps) for e in np.eye(len(w))]
         np.testing.assert_allclose(dlogp({"w": w}), fd, rtol=1e-5, atol=1e-6)
 
@@ -159,7 +149,7 @@ def test_logp_with_a_beta_prior():
     assert sorted(rv.name for rv in model.free_RVs) == ["beta", "w"]
     assert model_spec(model).beta is None
     logp = model.compile_logp(jacobian=False)
-    w = tie_free(world, 10)[0]
+    w = tie_free_weights(world, rng=10)[0]
     for b in (0.3, 2.0):
         expected = (
             reference_loglik(world, w, expert, generated, b).sum()
@@ -176,7 +166,7 @@ def test_logp_stays_finite_when_an_expert_trajectory_is_hopeless():
     model = trajectory_model(world, expert, generated, beta=0.7, prior_scale=1.5)
     logp = model.compile_logp(vars=model.observed_RVs, sum=False)
     dlogp = model.compile_dlogp()
-    w = -7000.0 * tie_free(world.mdp, 11)[0]  # against the expert's own reward
+    w = -7000.0 * tie_free_weights(world.mdp, rng=11)[0]  # against the expert's own reward
     ref = reference_loglik(world.mdp, w, expert, generated, 0.7)
     assert ref.min() < -800
     np.testing.assert_allclose(logp({"w": w})[0], ref, rtol=1e-10)
@@ -189,7 +179,7 @@ def test_set_generated_grows_the_set_for_compiled_functions():
     expert, generated = data_for(world, 13, n_gen=2)
     model = trajectory_model(world, expert, generated, beta=0.5)
     logp = model.compile_logp(vars=model.observed_RVs)
-    w = tie_free(world.mdp, 14)[0]
+    w = tie_free_weights(world.mdp, rng=14)[0]
     np.testing.assert_allclose(
         logp({"w": w}), reference_loglik(world.mdp, w, expert, generated, 0.5).sum(), rtol=1e-10
     )
@@ -221,7 +211,7 @@ def test_compute_log_likelihood_matches_the_formula():
     mdp = world.mdp
     expert, generated = data_for(world, 18)
     model = trajectory_model(world, expert, generated, beta=0.5)
-    ws = np.array(tie_free(mdp, 19, n=3))
+    ws = np.array(tie_free_weights(mdp, 3, rng=19))
     idata = xr.DataTree.from_dict(
         {
             "posterior": xr.Dataset(

@@ -15,7 +15,7 @@ from pytensor.link.numba.linker import NumbaLinker
 import pm_birl
 from pm_birl.mdp import CompiledMDP
 from pm_birl.ops import OptimalQ, mdp_tensors, optimal_q, optimal_q_and_psi
-from pm_birl.testing import away_from_ties, dense_optimal_q, random_mdp
+from pm_birl.testing import dense_optimal_q, random_mdp, tie_free_weights
 
 _INPUT_NAMES = ("w", "features", "indptr", "indices", "probs", "action_mask", "terminal")
 
@@ -63,17 +63,6 @@ WORLDS = {
 }
 
 
-def tie_free_points(mdp: CompiledMDP, n: int = 5, *, seed: int = 0, scale: float = 1.0):
-    """``n`` seeded weight vectors whose optimal actions are unique by a margin of 1e-4."""
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < n:
-        w = scale * rng.normal(size=mdp.n_features)
-        if away_from_ties(mdp, w, margin=1e-4):
-            out.append(w)
-    return out
-
-
 def q_function(mdp, *, mode=None, **op_kwargs):
     """Compiled ``w -> (Q, psi)`` with the world's arrays as constants."""
     m = mdp_tensors(mdp)
@@ -111,7 +100,7 @@ def test_q_matches_dense_reference_and_psi_reproduces_q(name):
     assert mdp.terminal.any() or name.endswith("full")
     f = q_function(mdp)
     off = unavailable(mdp)
-    for w in tie_free_points(mdp, 5, seed=1):
+    for w in tie_free_weights(mdp, 5, rng=1):
         Q, psi = f(w)
         assert Q.shape == (mdp.n_states, mdp.n_actions)
         assert psi.shape == (mdp.n_states, mdp.n_actions, mdp.n_features)
@@ -128,7 +117,7 @@ def test_iterative_evaluation_matches_dense_reference():
     mdp = WORLDS["S13-A2-K3"]()
     f_iter = q_function(mdp, dense_max_states=4)
     off = unavailable(mdp)
-    for w in tie_free_points(mdp, 5, seed=2):
+    for w in tie_free_weights(mdp, 5, rng=2):
         Q, psi = f_iter(w)
         np.testing.assert_allclose(Q[~off], dense_optimal_q(mdp, w)[~off], rtol=0, atol=1e-8)
         assert (Q[off] == 0.0).all()
@@ -140,7 +129,7 @@ def test_gridworld_with_goals_matches_dense_reference():
     mdp = world.mdp
     f = q_function(mdp)
     off = unavailable(mdp)
-    for w in tie_free_points(mdp, 3, seed=3):
+    for w in tie_free_weights(mdp, 3, rng=3):
         Q, _ = f(w)
         np.testing.assert_allclose(Q[~off], dense_optimal_q(mdp, w)[~off], rtol=0, atol=1e-8)
         assert (Q[mdp.terminal] == 0.0).all()
@@ -150,7 +139,7 @@ def test_gridworld_with_goals_matches_dense_reference():
 @pytest.mark.parametrize("name", ["S7-A3-K5", "S13-A2-K3", "chain-S11-A3-K4"])
 def test_verify_grad_at_tie_free_points(name):
     mdp = WORLDS[name]()
-    for i, w in enumerate(tie_free_points(mdp, 5, seed=4)):
+    for i, w in enumerate(tie_free_weights(mdp, 5, rng=4)):
         verify_grad(
             lambda w_: optimal_q(w_, mdp),
             [w],
@@ -166,7 +155,7 @@ def test_gradient_is_the_psi_contraction():
     Q, psi = optimal_q_and_psi(w, mdp)
     C = np.random.default_rng(5).normal(size=(mdp.n_states, mdp.n_actions))
     f = pytensor.function([w], [pt.grad((Q * C).sum(), w), psi])
-    for w0 in tie_free_points(mdp, 3, seed=5):
+    for w0 in tie_free_weights(mdp, 3, rng=5):
         g, psi0 = f(w0)
         np.testing.assert_allclose(g, np.einsum("sa,sak->k", C, psi0), rtol=1e-12, atol=1e-12)
 
@@ -201,7 +190,7 @@ def test_pullback_when_only_psi_is_used_is_zero():
     g_q = pt.grad(Q.sum(), w)
     g_both = pt.grad(Q.sum() + 3.0 * psi.sum(), w)
     f = pytensor.function([w], [g_psi, g_q, g_both])
-    for w0 in tie_free_points(mdp, 2, seed=7):
+    for w0 in tie_free_weights(mdp, 2, rng=7):
         gp, gq, gb = f(w0)
         assert gp.shape == (mdp.n_features,)
         np.testing.assert_array_equal(gp, np.zeros(mdp.n_features))
@@ -234,7 +223,7 @@ def test_non_contiguous_inputs():
     )  # fmt: skip
     for mode in (None, "FAST_COMPILE"):
         f = pytensor.function([w_full, feat_t], [Q, psi], mode=mode)
-        for w0 in tie_free_points(mdp, 2, seed=10):
+        for w0 in tie_free_weights(mdp, 2, rng=10):
             padded = np.zeros(2 * w0.size - 1)
             padded[::2] = w0
             got = f(padded, np.ascontiguousarray(mdp.features.transpose(1, 0, 2)))
@@ -310,7 +299,7 @@ def test_make_node_rejects_wrong_number_of_inputs():
 
 def test_make_node_casts_safe_dtypes():
     mdp = WORLDS["S7-A3-K5"]()
-    w0 = tie_free_points(mdp, 1, seed=8)[0]
+    w0 = tie_free_weights(mdp, 1, rng=8)[0]
     w = pt.vector("w", dtype="float32")
     Q, _ = OptimalQ(mdp.discount)(
         w,
@@ -403,7 +392,7 @@ def test_numba_and_python_implementations_agree(monkeypatch):
     n_before = len(performed)
     f_numba(np.ones(mdp.n_features))
     assert len(performed) == n_before, "the numba graph must not call the Python perform"
-    for w0 in tie_free_points(mdp, 4, seed=9):
+    for w0 in tie_free_weights(mdp, 4, rng=9):
         expected = f_numba(w0)
         for name, f in python_fns.items():
             n_before = len(performed)
@@ -471,7 +460,7 @@ def test_one_compiled_function_serves_several_worlds_of_the_same_shape():
     Q = OptimalQ(a.discount)(w, *sym)[0]
     f = pytensor.function([w, *sym], Q)
     rng = np.random.default_rng(23)
-    base = tie_free_points(a, 1, seed=24)[0]
+    base = tie_free_weights(a, 1, rng=24)[0]
     for step in range(24):
         name = "abcdadcb"[step % 8]
         mdp = worlds[name]
@@ -487,7 +476,7 @@ def test_the_discount_is_part_of_the_cache_key():
     w = pt.vector("w")
     sym = symbolic_world()
     fns = {g: pytensor.function([w, *sym], OptimalQ(g)(w, *sym)[0]) for g in (0.5, 0.9)}
-    for w0 in tie_free_points(mdp, 3, seed=26):
+    for w0 in tie_free_weights(mdp, 3, rng=26):
         for g in (0.5, 0.9, 0.5):
             ref = dense_optimal_q(_perturbed(mdp, discount=g), w0)
             np.testing.assert_allclose(fns[g](w0, *world_arrays(mdp)), ref, atol=1e-8)

@@ -14,7 +14,7 @@ import pytest
 import pm_birl
 from pm_birl.mdp import CompiledMDP
 from pm_birl.ops import OptimalQ, cache_stats, clear_cache, policy_cache
-from pm_birl.testing import away_from_ties, dense_optimal_q, random_mdp
+from pm_birl.testing import dense_optimal_q, random_mdp, tie_free_weights
 
 ZERO = {"hits": 0, "misses": 0, "policy_steps": 0, "entries": 0}
 
@@ -54,13 +54,6 @@ def _live(mdp):
     return mdp.action_mask & ~mdp.terminal[:, None]
 
 
-def _tie_free(mdp, rng):
-    while True:
-        w = rng.normal(size=mdp.n_features)
-        if away_from_ties(mdp, w, margin=1e-3):
-            return w
-
-
 @pytest.fixture
 def world():
     return random_mdp(12, 3, 4, n_terminal=1, drop_actions=True, rng=31)
@@ -70,7 +63,7 @@ def world():
 def test_hits_on_repeated_and_nearby_weights(world):
     f = _symbolic_fn(world.discount)
     data = _arrays(world)
-    w0 = _tie_free(world, np.random.default_rng(32))
+    w0 = tie_free_weights(world, rng=32, margin=1e-3)[0]
     clear_cache()
     assert cache_stats() == ZERO
     Q0, psi0 = f(w0, *data)
@@ -109,7 +102,7 @@ def test_uncached_op_leaves_the_cache_alone(world):
 
 def test_a_change_in_the_world_data_is_a_miss(world):
     f = _symbolic_fn(world.discount)
-    w0 = _tie_free(world, np.random.default_rng(33))
+    w0 = tie_free_weights(world, rng=33, margin=1e-3)[0]
     feat = world.features.copy()
     feat[3, int(np.flatnonzero(world.action_mask[3])[0]), 1] += 1e-9  # one entry, barely
     other = _with_features(world, feat)

@@ -11,23 +11,13 @@ from pytensor.link.numba.linker import NumbaLinker
 
 from pm_birl.ops import OptimalQ, optimal_q_and_psi
 from pm_birl.ops.trajectory_values import contract_counts, trajectory_values
-from pm_birl.testing import away_from_ties, dense_optimal_q, random_mdp
+from pm_birl.testing import dense_optimal_q, random_mdp, tie_free_weights
 
 WORLDS = {
     "S7-A3-K5": lambda: random_mdp(7, 3, 5, n_terminal=1, drop_actions=True, rng=21),
     "S13-A2-K3": lambda: random_mdp(13, 2, 3, n_terminal=2, drop_actions=True, rng=22),
     "S10-A4-K6": lambda: random_mdp(10, 4, 6, successors=4, discount=0.95, rng=23),
 }
-
-
-def tie_free(mdp, n, seed):
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < n:
-        w = rng.normal(size=mdp.n_features)
-        if away_from_ties(mdp, w, margin=1e-4):
-            out.append(w)
-    return out
 
 
 def random_counts(mdp, n, seed):
@@ -44,7 +34,7 @@ def test_values_equal_the_dense_reference(name):
     w = pt.vector("w")
     zeta, _ = trajectory_values(w, mdp, counts)
     f = pytensor.function([w], zeta)
-    for x in tie_free(mdp, 3, seed=2):
+    for x in tie_free_weights(mdp, 3, rng=2):
         Q = np.where(mdp.action_mask & ~mdp.terminal[:, None], dense_optimal_q(mdp, x), 0.0)
         expected = np.einsum("jsa,sa->j", counts, Q)
         np.testing.assert_allclose(f(x), expected, rtol=1e-10, atol=1e-12)
@@ -54,7 +44,7 @@ def test_values_equal_the_dense_reference(name):
 def test_verify_grad_at_tie_free_points(name):
     mdp = WORLDS[name]()
     counts = random_counts(mdp, 4, seed=3).astype(np.float64)
-    for i, x in enumerate(tie_free(mdp, 3, seed=4)):
+    for i, x in enumerate(tie_free_weights(mdp, 3, rng=4)):
         verify_grad(
             lambda w_: trajectory_values(w_, mdp, counts)[0],
             [x],
@@ -71,7 +61,7 @@ def test_gradient_is_the_counts_psi_contraction():
     zeta, _ = trajectory_values(w, mdp, counts)
     _, psi = optimal_q_and_psi(w, mdp)
     jac = pytensor.function([w], [pytensor.gradient.jacobian(zeta, w), psi])
-    x = tie_free(mdp, 1, seed=6)[0]
+    x = tie_free_weights(mdp, 1, rng=6)[0]
     J, P = jac(x)
     np.testing.assert_allclose(J, np.einsum("jsa,sak->jk", counts, P), rtol=1e-12, atol=1e-12)
 

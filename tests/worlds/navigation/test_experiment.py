@@ -11,6 +11,7 @@ import pytest
 
 from pm_birl.cards import CardError
 from pm_birl.errors import ParameterError
+from pm_birl.testing import branching_graph
 from pm_birl.worlds.navigation.experiment import (
     NavigationExperiment,
     experiment_from_tables,
@@ -123,30 +124,13 @@ def test_optimal_expert_card():
     assert experiment_from_tables(tables, source="x.toml").expert_beta is None
 
 
-def _two_step_graph():
-    """0 -> {1, 2}; 1 -> {3, 0}; 2 -> 3 (slips to 5); 3 -> {5, 4}; 4 -> 5; 5 terminal."""
-    import pm_birl
-
-    S, A = 6, 2
-    P = np.zeros((S, A, S))
-    P[0, 0, 1] = P[0, 1, 2] = 1.0
-    P[1, 0, 3] = P[1, 1, 0] = 1.0
-    P[2, 0, [3, 5]] = [0.8, 0.2]
-    P[3, 0, 5] = P[3, 1, 4] = 1.0
-    P[4, 0, 5] = 1.0
-    feats = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]])
-    terminal = np.zeros(S, dtype=bool)
-    terminal[5] = True
-    return pm_birl.ControllerGraph.from_arrays(P, feats, 0.9, terminal=terminal)
-
-
 def test_trajectory_map_jacobian_takes_the_unconstrained_mode():
     import pymc as pm
 
     import pm_birl
     from pm_birl.fitting.trajectory import fit_trajectory_birl
 
-    world = _two_step_graph()
+    world = branching_graph()
     expert = pm_birl.demonstrate(world, [-1.0, -0.2], n_trajectories=4, horizon=6, rng=3)
 
     def fit(**extra):
