@@ -2,8 +2,8 @@
 
 For polite, sociable and rude on the lobby, merge on the corridor and slipstream on the
 street
-(:class:`pm_birl.worlds.navigation.experiment.NavigationExperiment` defaults otherwise),
-runs :func:`~pm_birl.worlds.navigation.experiment.run_navigation_experiment` for each seed
+(:class:`pm_birl.experiments.navigation.NavigationExperiment` defaults otherwise),
+runs :func:`~pm_birl.experiments.navigation.run_navigation_experiment` for each seed
 and prints one row per run (absolute wall times: graph build, fit, total), then per
 behaviour the median cosine, how many seeds matched their own expert's behaviour metrics
 and the median behaviour-metric distance to each expert.
@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from pm_birl.worlds.navigation.experiment import NavigationExperiment, run_navigation_experiment
+from pm_birl.experiments.navigation import NavigationExperiment, run_navigation_experiment
 
 CASES = (
     ("polite", "lobby"),

@@ -11,7 +11,7 @@
 :class:`~pm_birl.experiments.GridworldExperiment`, the same as
 ``models/gridworld-boltzmann.toml``: an 8x8 grid world with 4 features, 50% state
 coverage by an optimal expert, ``beta = 5``, 4 chains of 1000 + 1000); ``fit`` runs a
-model card (:mod:`pm_birl.cards`). Both print the ArviZ summary of ``w``, the
+model card (:mod:`pm_birl.experiments.cards`). Both print the ArviZ summary of ``w``, the
 convergence :class:`~pm_birl.Diagnosis` and the recovery metrics, write the reward
 heatmap PNG (``demo``: ``pm-birl-demo.png`` in the current directory; ``fit``: the
 card's ``[output] png``, if any; ``--png`` overrides both) and, with ``--json``, the
@@ -19,7 +19,7 @@ figures of :meth:`~pm_birl.experiments.ExperimentResult.to_dict`. A navigation c
 (``models/nav-*.toml``) builds the scene's controller graph, learns the behaviour with the
 trajectory-sample likelihood and prints the generating and learned weights, the behaviour
 metrics and the cosine; its ``--json`` holds
-:meth:`~pm_birl.worlds.navigation.experiment.NavigationResult.to_dict` (``cosine``,
+:meth:`~pm_birl.experiments.navigation.NavigationResult.to_dict` (``cosine``,
 ``n_vertices``, ``n_edges``, ``seconds``, ...) and its PNG the scene, the graph and the
 paths. ``--progress`` shows
 the sampler's progress bar and ``-v`` logs pm_birl's progress to stderr; convergence
@@ -83,7 +83,9 @@ def _parser() -> argparse.ArgumentParser:
     fit = sub.add_parser(
         "fit",
         help="run a model card",
-        description="Run the experiment of a model card (a TOML file, see pm_birl.cards).",
+        description=(
+            "Run the experiment of a model card (a TOML file, see pm_birl.experiments.cards)."
+        ),
     )
     fit.add_argument("card", type=Path, metavar="CARD", help="model card (.toml)")
     outputs(fit, "write the reward heatmap here (default: the card's [output] png)")
@@ -146,9 +148,9 @@ def _run(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
 
-    from pm_birl.cards import read_card
-    from pm_birl.experiments import GridworldExperiment, run_experiment
-    from pm_birl.worlds.navigation.experiment import (
+    from pm_birl.experiments.cards import read_card
+    from pm_birl.experiments.gridworld import GridworldExperiment, run_experiment
+    from pm_birl.experiments.navigation import (
         NavigationExperiment,
         run_navigation_experiment,
     )

@@ -12,6 +12,7 @@ __all__ = [
     "WorldError",
     "DemonstrationError",
     "ParameterError",
+    "CardError",
 ]
 
 
@@ -42,4 +43,14 @@ class ParameterError(PMBirlError):
 
     Raised for example for ``beta <= 0``, ``coverage`` outside ``(0, 1]``, an unknown
     prior name or a non-positive prior scale.
+    """
+
+
+class CardError(PMBirlError):
+    """A model card cannot be read or does not describe a supported experiment.
+
+    Raised for a missing or unreadable file, invalid TOML, an unknown table or key, a
+    value of the wrong type or out of its range, an unsupported ``world.kind`` or
+    ``model.likelihood``, and inconsistent keys (``coverage`` with ``n_trajectories``,
+    two different seeds, ``truth.weights`` of the wrong length).
     """

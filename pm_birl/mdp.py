@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -33,10 +34,36 @@ import xarray as xr
 from pm_birl._validation import as_finite_float_array, check_discount
 from pm_birl.errors import WorldError
 
-__all__ = ["CompiledMDP", "ROW_SUM_TOL"]
+__all__ = ["CompiledMDP", "MDPArrays", "ROW_SUM_TOL"]
 
 #: Largest deviation from 1 allowed in the sum of a transition row.
 ROW_SUM_TOL = 1e-9
+
+
+class MDPArrays(NamedTuple):
+    """The arrays of one :class:`CompiledMDP` in the one order every planner kernel takes.
+
+    A numba kernel receives this tuple (numba types a NamedTuple of arrays as a record
+    of arrays), so no kernel has its own positional order of world arrays.
+
+    Attributes
+    ----------
+    indptr : ndarray of int64, shape (S * A + 1,)
+    indices : ndarray of int64, shape (nnz,)
+    probs : ndarray of float64, shape (nnz,)
+    features : ndarray of float64, shape (S, A, K)
+    action_mask : ndarray of bool, shape (S, A)
+    terminal : ndarray of bool, shape (S,)
+    discount : float
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    probs: np.ndarray
+    features: np.ndarray
+    action_mask: np.ndarray
+    terminal: np.ndarray
+    discount: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -247,6 +274,19 @@ class CompiledMDP:
         return int(self.indptr[-1])
 
     # --- views ------------------------------------------------------------------------
+    @property
+    def arrays(self) -> MDPArrays:
+        """The planner arrays as one :class:`MDPArrays` tuple (read-only views)."""
+        return MDPArrays(
+            self.indptr,
+            self.indices,
+            self.probs,
+            self.features,
+            self.action_mask,
+            self.terminal,
+            float(self.discount),
+        )
+
     def transition_matrix(self) -> sp.csr_array:
         """The transitions as a SciPy CSR array of shape ``(S * A, S)``."""
         if self._csr is None:

@@ -11,14 +11,14 @@ from __future__ import annotations
 import inspect
 import logging
 import time
-from typing import NamedTuple
 
 import numpy as np
 import pymc as pm
 import xarray as xr
 
-from pm_birl.diagnostics import Diagnosis, diagnose
+from pm_birl.diagnostics import diagnose
 from pm_birl.errors import ParameterError
+from pm_birl.fitting.result import FitResult
 
 __all__ = ["METHODS", "FitResult", "fit"]
 
@@ -32,46 +32,6 @@ MCMC_METHODS = ("nuts", "policy_walk")
 #: Default number of ADVI iterations and of draws from the fitted approximation.
 ADVI_N = 20_000
 ADVI_DRAWS = 1000
-
-
-class FitResult(NamedTuple):
-    """What :func:`fit` (and :func:`pm_birl.fitting.avril.avril`) return.
-
-    Attributes
-    ----------
-    idata : xarray.DataTree
-        ``posterior`` with ``w`` (dims ``chain, draw, feature``) and the model's other free
-        variables; ``posterior.attrs["method"]`` and ``posterior.attrs["point_estimate"]``
-        (True only for MAP, a single draw ``chain=1, draw=1``); ``log_likelihood`` where a
-        model is given (every method through :func:`fit`); ``idata.attrs["method"]``.
-        Method-specific groups: ``sample_stats`` (MCMC), ``optimizer_result`` (MAP),
-        ``optimization`` with the ``loss`` trace (ADVI: negative ELBO; AVRIL: its loss),
-        ``variational`` (AVRIL's fitted parameters).
-    diagnosis : Diagnosis or None
-        :func:`pm_birl.diagnose` of the free variables for the MCMC methods (``"nuts"``,
-        ``"policy_walk"``). **None** for ``"map"``, ``"advi"`` and ``"avril"``: a point or
-        independent draws from a fitted approximation have no chain to converge, so R-hat,
-        ESS and divergences do not apply; the optimiser's convergence is in
-        ``optimizer_result`` (MAP) or the ``optimization`` loss trace.
-    method : str
-        One of :data:`METHODS`.
-    seconds : float
-        Wall-clock seconds of the whole call (compilation, fitting, log-likelihood).
-    """
-
-    idata: xr.DataTree
-    diagnosis: Diagnosis | None
-    method: str
-    seconds: float
-
-    @property
-    def point_estimate(self) -> bool:
-        """True when the posterior is a single point (MAP)."""
-        return bool(self.idata["posterior"].attrs.get("point_estimate", False))
-
-    def w_mean(self, var_name: str = "w") -> np.ndarray:
-        """Posterior mean of ``var_name`` over chains and draws, shape ``(K,)``."""
-        return self.idata["posterior"][var_name].mean(("chain", "draw")).values
 
 
 def _check_method(method) -> str:
@@ -190,7 +150,7 @@ def _fit_advi(model, random_seed, progressbar, kwargs):
 
 
 def _fit_avril(model, random_seed, progressbar, kwargs):
-    from pm_birl.demonstrations import Demonstrations
+    from pm_birl.data.demonstrations import Demonstrations
     from pm_birl.fitting.avril import avril
     from pm_birl.likelihoods.spec import model_spec
 

@@ -27,7 +27,7 @@ import scipy.optimize
 import xarray as xr
 
 from pm_birl._validation import check_positive
-from pm_birl.demonstrations import Demonstrations
+from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError, ParameterError
 from pm_birl.fitting.fit import fit
 from pm_birl.likelihoods.spec import model_spec

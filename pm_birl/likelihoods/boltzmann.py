@@ -12,7 +12,7 @@ import numpy as np
 import pymc as pm
 import pytensor.tensor as pt
 
-from pm_birl.demonstrations import Demonstrations
+from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError
 from pm_birl.likelihoods.spec import ModelSpec, attach_spec
 from pm_birl.ops.optimal_q import MDPTensors, optimal_q

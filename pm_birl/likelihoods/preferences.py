@@ -7,7 +7,7 @@
         = \\sigma\\big(\\beta \\, (\\Phi_{\\tau_j} - \\Phi_{\\tau_i}) \\cdot w\\big),
 
 with ``R(tau) = w . Phi_tau`` and ``Phi_tau`` the trajectory's feature counts
-(:class:`~pm_birl.preferences.Preferences`). The likelihood is linear-logistic in ``w``:
+(:class:`~pm_birl.data.preferences.Preferences`). The likelihood is linear-logistic in ``w``:
 no planner is solved to evaluate or fit it.
 """
 
@@ -17,10 +17,10 @@ import numpy as np
 import pymc as pm
 import pytensor.tensor as pt
 
+from pm_birl.data.preferences import Preferences
 from pm_birl.errors import DemonstrationError, ParameterError
 from pm_birl.likelihoods.spec import ModelSpec, attach_spec
 from pm_birl.planning import as_mdp
-from pm_birl.preferences import Preferences
 from pm_birl.priors import _is_dist, rationality, weight_prior
 
 __all__ = ["NORMALIZATIONS", "preference_model"]
@@ -109,7 +109,7 @@ def preference_model(
     Examples
     --------
     >>> import numpy as np, pm_birl
-    >>> from pm_birl.preferences import rollouts, rank_by_return
+    >>> from pm_birl.data.preferences import rollouts, rank_by_return
     >>> from pm_birl.likelihoods.preferences import preference_model
     >>> world = pm_birl.GridWorld(size=4, n_features=2, seed=0)
     >>> w = np.array([1.0, -1.0])

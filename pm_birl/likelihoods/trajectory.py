@@ -24,7 +24,7 @@ import pymc as pm
 import pytensor.tensor as pt
 
 from pm_birl._validation import check_positive
-from pm_birl.demonstrations import Demonstrations
+from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError
 from pm_birl.likelihoods.boltzmann import (
     _action_coords,

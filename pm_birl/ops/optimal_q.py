@@ -26,9 +26,8 @@ from pytensor.graph import Apply, Op
 from pytensor.link.numba.dispatch.basic import numba_njit, register_funcify_and_cache_key
 from pytensor.tensor.type import tensor
 
-from pm_birl import _tls
 from pm_birl.mdp import CompiledMDP
-from pm_birl.ops import policy_cache
+from pm_birl.ops import _tls, policy_cache
 from pm_birl.planning import DENSE_MAX_STATES
 
 __all__ = ["OptimalQ", "MDPTensors", "mdp_tensors", "optimal_q", "optimal_q_and_psi"]

@@ -6,7 +6,7 @@ for ``w`` and ``Q* = psi^pi @ w`` costs one ``S x A x K`` product: nothing is re
 Otherwise policy iteration restarts from ``pi`` (a warm start, usually one or two
 improvement steps) and the cache takes the new policy and its successor features.
 
-Each thread owns a directory of :data:`N_SLOTS` entries (see :mod:`pm_birl._tls`). An
+Each thread owns a directory of :data:`N_SLOTS` entries (see :mod:`pm_birl.ops._tls`). An
 entry holds a copy of the world's arrays (the cache key: a hit requires them to be equal,
 element by element, so ``pm.set_data`` or a second world in the same graph can never read
 another world's policy), the policy and its successor features. When all slots are taken
@@ -28,7 +28,7 @@ import numba
 import numpy as np
 from numba import types
 
-from pm_birl import _tls
+from pm_birl.ops import _tls
 from pm_birl.planning import kernels as _kernels
 from pm_birl.planning.kernels import greedy, improve, is_greedy, policy_iteration
 

@@ -104,8 +104,8 @@ def test_policy_walk_dispatch_splits_step_and_sample_kwargs(world):
 
 @pytest.mark.parametrize("normalize", [None, "unit"])
 def test_find_map_works_on_the_preference_model(world, normalize):
+    from pm_birl.data.preferences import Preferences
     from pm_birl.likelihoods.preferences import preference_model
-    from pm_birl.preferences import Preferences
 
     demos = pm_birl.demonstrate(world, W_TRUE, n_trajectories=8, horizon=6, beta=1.0, rng=5)
     returns = Preferences(world, demos, [[0, 1]]).returns(W_TRUE)

@@ -14,8 +14,8 @@ from scipy.special import logsumexp
 
 import pm_birl
 from pm_birl.errors import ParameterError
-from pm_birl.fitting import _policy_walk_kernels as pwk
 from pm_birl.fitting.policy_walk import PolicyWalk
+from pm_birl.fitting.policy_walk import kernels as pwk
 from pm_birl.likelihoods.spec import model_spec
 from pm_birl.planning import kernels as planner
 

@@ -8,11 +8,11 @@ from pytensor.compile import FunctionMaker
 from scipy import stats
 
 import pm_birl
+from pm_birl.data.preferences import Preferences, rank_by_return, rollouts
 from pm_birl.errors import DemonstrationError, ParameterError, PMBirlError
 from pm_birl.likelihoods.preferences import preference_model
 from pm_birl.likelihoods.spec import model_spec
 from pm_birl.metrics import centred_cosine, normalized_evd
-from pm_birl.preferences import Preferences, rank_by_return, rollouts
 from pm_birl.testing import random_mdp
 
 
@@ -287,8 +287,8 @@ def test_recovery_over_ten_seeds_on_the_8x8_grid(capsys):
 
 
 def test_map_starts_off_the_origin_in_the_unit_gauge():
+    from pm_birl.data.preferences import rank_by_return, rollouts
     from pm_birl.likelihoods.preferences import preference_model
-    from pm_birl.preferences import rank_by_return, rollouts
 
     world = pm_birl.GridWorld(size=4, n_features=2, seed=0)
     w = np.array([1.0, -1.0])

@@ -13,7 +13,7 @@ Two likelihoods of ``Q*`` are supported: the Boltzmann likelihood of
 :func:`pm_birl.likelihoods.trajectory.trajectory_model`.
 
 The whole inner loop runs in compiled, ``nogil`` numba code
-(:mod:`pm_birl.fitting._policy_walk_kernels`); each recorded draw is the state after
+(:mod:`pm_birl.fitting.policy_walk.kernels`); each recorded draw is the state after
 ``n_steps`` iterations, so PyMC's per-draw overhead is paid once per ``n_steps``.
 """
 
@@ -31,7 +31,7 @@ from scipy.special import expit
 
 from pm_birl._validation import check_positive
 from pm_birl.errors import ParameterError
-from pm_birl.fitting import _policy_walk_kernels as pwk
+from pm_birl.fitting.policy_walk import kernels as pwk
 from pm_birl.likelihoods.spec import model_spec
 from pm_birl.planning import DENSE_MAX_STATES
 from pm_birl.planning import kernels as planner

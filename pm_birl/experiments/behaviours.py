@@ -76,7 +76,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from pm_birl.demonstrations import Demonstrations
+from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.planning import as_mdp, boltzmann_policy, optimal_q
 from pm_birl.worlds.navigation.features import (

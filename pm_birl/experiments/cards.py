@@ -2,9 +2,9 @@
 
 A card fixes every setting of an experiment and where its picture goes; ``pm-birl fit
 CARD`` runs one. A card with ``[world] kind = "navigation"`` describes a
-:class:`~pm_birl.worlds.navigation.experiment.NavigationExperiment` (learning a navigation
+:class:`~pm_birl.experiments.navigation.NavigationExperiment` (learning a navigation
 behaviour on a controller graph; its tables are those of
-:func:`~pm_birl.worlds.navigation.experiment.experiment_from_tables`, plus ``[output]
+:func:`~pm_birl.experiments.navigation.experiment_from_tables`, plus ``[output]
 png``). Every other card describes a :class:`~pm_birl.experiments.GridworldExperiment`;
 its tables and keys (every key is optional unless marked *required*; an absent key takes
 the :class:`~pm_birl.experiments.GridworldExperiment` default shown):
@@ -68,9 +68,9 @@ from os import PathLike
 from pathlib import Path
 from typing import Any
 
-from pm_birl.errors import ParameterError, PMBirlError
-from pm_birl.experiments import FIELDS, LIKELIHOODS, GridworldExperiment
-from pm_birl.worlds.navigation.experiment import NavigationExperiment, experiment_from_tables
+from pm_birl.errors import CardError, ParameterError
+from pm_birl.experiments.gridworld import FIELDS, LIKELIHOODS, GridworldExperiment
+from pm_birl.experiments.navigation import NavigationExperiment, experiment_from_tables
 
 __all__ = [
     "CardError",
@@ -83,19 +83,9 @@ __all__ = [
 ]
 
 #: Supported ``world.kind`` values: ``"navigation"`` cards are read by
-#: :func:`pm_birl.worlds.navigation.experiment.experiment_from_tables` (see
+#: :func:`pm_birl.experiments.navigation.experiment_from_tables` (see
 #: ``docs/behaviours.md`` and ``models/nav-*.toml``).
 WORLD_KINDS = ("gridworld", "navigation")
-
-
-class CardError(PMBirlError):
-    """A model card cannot be read or does not describe a supported experiment.
-
-    Raised for a missing or unreadable file, invalid TOML, an unknown table or key, a
-    value of the wrong type or out of its range, an unsupported ``world.kind`` or
-    ``model.likelihood``, and inconsistent keys (``coverage`` with ``n_trajectories``,
-    two different seeds, ``truth.weights`` of the wrong length).
-    """
 
 
 #: The tables of a card; for each, its keys mapped to the experiment field they set
@@ -251,7 +241,7 @@ def read_card(path: str | PathLike[str]) -> Card:
     Parameters
     ----------
     path : str or path-like
-        A TOML file in the format of :mod:`pm_birl.cards`.
+        A TOML file in the format of :mod:`pm_birl.experiments.cards`.
 
     Returns
     -------

@@ -4,17 +4,17 @@
 seed, the controller-graph settings, the expert, the likelihood, the prior and the fit.
 :func:`run_navigation_experiment`
 
-1. builds the static scene (:func:`~pm_birl.worlds.navigation.behaviours.behaviour_scene`)
+1. builds the static scene (:func:`~pm_birl.experiments.behaviours.behaviour_scene`)
    and its controller graph (:func:`~pm_birl.worlds.navigation.builder.build_navigation_graph`);
 2. rolls out ``n_demonstrations`` expert trajectories with the generating weights
-   (:func:`~pm_birl.worlds.navigation.behaviours.behaviour_weights`, the paper's costs
+   (:func:`~pm_birl.experiments.behaviours.behaviour_weights`, the paper's costs
    plus a time cost);
 3. fits the weights with :func:`~pm_birl.fitting.trajectory.fit_trajectory_birl`;
 4. scores the result: the uncentred cosine of the learned to the generating weights
    (navigation features are not one-hot, so their mean is identified) and the behaviour
    metrics of the learned policy against those of the expert of *every* behaviour the
    scene supports, each expert planned on the same graph
-   (:func:`~pm_birl.worlds.navigation.behaviours.metric_distances`).
+   (:func:`~pm_birl.experiments.behaviours.metric_distances`).
 
 Randomness: ``numpy.random.SeedSequence(seed).spawn(4)`` gives the streams of the scene's
 people, the graph builder, the demonstrations and the fit.
@@ -44,7 +44,7 @@ import numpy as np
 
 from pm_birl._validation import Field, is_int, is_real
 from pm_birl.errors import ParameterError
-from pm_birl.worlds.navigation.behaviours import (
+from pm_birl.experiments.behaviours import (
     BEHAVIOURS,
     DEFAULT_TIME_COST,
     METRIC_NAMES,
@@ -141,12 +141,12 @@ class NavigationExperiment:
     ----------
     behaviour : str, default "polite"
         The demonstrated behaviour, one of
-        :data:`~pm_birl.worlds.navigation.behaviours.BEHAVIOURS`; it must weigh only
+        :data:`~pm_birl.experiments.behaviours.BEHAVIOURS`; it must weigh only
         features of the scene (``polite``, ``sociable``, ``rude`` on the lobby; ``merge``,
         ``no_merge`` on the corridor; the paper's five on the airport; ``slipstream``,
         ``direct`` on the street).
     scene : {"lobby", "corridor", "airport", "street"}, default "lobby"
-        The static scene preset (:func:`~pm_birl.worlds.navigation.behaviours.behaviour_scene`).
+        The static scene preset (:func:`~pm_birl.experiments.behaviours.behaviour_scene`).
     seed : int, default 0
         The one seed (see the module notes), >= 0.
     crossing_pair : bool, optional
@@ -301,14 +301,14 @@ class NavigationResult:
     cosine : float
         Uncentred cosine of ``w_learned`` to ``w_true``.
     metrics : pandas.DataFrame
-        Columns :data:`~pm_birl.worlds.navigation.behaviours.METRIC_NAMES`; rows
+        Columns :data:`~pm_birl.experiments.behaviours.METRIC_NAMES`; rows
         ``"learned"`` (the learned weights' optimal policy, nominal path),
         ``"demonstrated"`` (mean over the expert's demonstrations that reached the goal)
         and one per compared behaviour (its generating weights' optimal policy on the same
         graph, nominal path).
     distances : dict of str to float
         Distance of the learned metrics to each compared behaviour's
-        (:func:`~pm_birl.worlds.navigation.behaviours.metric_distances`).
+        (:func:`~pm_birl.experiments.behaviours.metric_distances`).
     learned_path : ndarray of shape (T, 3), or None
         Nominal path of the learned policy (None when it loops without reaching the goal).
     demonstrated_paths : list of ndarray, shape (T_i, 3)
@@ -597,7 +597,7 @@ CARD_TABLES: dict[str, dict[str, str | None]] = {
         "n_uniform": "n_uniform",
         "map_jacobian": "map_jacobian",
     },
-    # where the picture goes: read (and checked) by pm_birl.cards.read_card, not a
+    # where the picture goes: read (and checked) by pm_birl.experiments.cards.read_card, not a
     # setting of the experiment
     "output": {"png": None},
 }
@@ -630,11 +630,11 @@ def experiment_from_tables(tables: Mapping[str, Any], *, source: str) -> Navigat
 
     Raises
     ------
-    pm_birl.cards.CardError
+    pm_birl.experiments.cards.CardError
         For an unknown table or key, a missing required key, or a bad value, naming the
         file, ``table.key``, the value and what is allowed.
     """
-    from pm_birl.cards import CardError
+    from pm_birl.errors import CardError
 
     def fail(where: str, value, allowed: str):
         raise CardError(f"{source}: {where} = {value!r} is not allowed; expected {allowed}")

@@ -23,7 +23,7 @@ import numpy as np
 import xarray as xr
 
 from pm_birl._validation import as_finite_float_array, as_index_array, check_weights
-from pm_birl.demonstrations import Demonstrations, _count_discount
+from pm_birl.data.demonstrations import Demonstrations, _count_discount
 from pm_birl.errors import DemonstrationError, ParameterError
 from pm_birl.mdp import CompiledMDP
 from pm_birl.planning import as_mdp, boltzmann_policy, optimal_q
@@ -629,7 +629,7 @@ def rank_by_return(
     -----
     **Ties.** A tie is not a strict preference, so two trajectories whose returns differ by
     at most ``TIE_RTOL * (1 + max |R|)`` give no pair. The number of ties excluded is
-    logged (``logging.INFO`` on ``pm_birl.preferences``). If every pair ties, a
+    logged (``logging.INFO`` on ``pm_birl.data.preferences``). If every pair ties, a
     :class:`DemonstrationError` is raised: there is nothing to learn from.
 
     Raises

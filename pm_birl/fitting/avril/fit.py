@@ -33,9 +33,9 @@ import xarray as xr
 from pymc.variational.updates import adam
 
 from pm_birl._validation import check_int, check_positive
-from pm_birl.demonstrations import Demonstrations
+from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError, ParameterError, WorldError
-from pm_birl.fitting.fit import FitResult
+from pm_birl.fitting.result import FitResult
 from pm_birl.mdp import CompiledMDP
 from pm_birl.planning import as_mdp
 

@@ -35,7 +35,8 @@ import pymc as pm
 import xarray as xr
 
 from pm_birl._validation import Field, is_int, is_real
-from pm_birl.demonstrations import Demonstrations, demonstrate
+from pm_birl.data.demonstrations import Demonstrations, demonstrate
+from pm_birl.data.preferences import Preferences, rank_by_return, rollouts
 from pm_birl.diagnostics import Diagnosis, diagnose
 from pm_birl.errors import ParameterError
 from pm_birl.fitting.fit import METHODS, fit
@@ -43,7 +44,6 @@ from pm_birl.fitting.trajectory import fit_trajectory_birl
 from pm_birl.likelihoods import boltzmann_model
 from pm_birl.likelihoods.preferences import preference_model
 from pm_birl.metrics import posterior_metrics
-from pm_birl.preferences import Preferences, rank_by_return, rollouts
 from pm_birl.priors import PRIORS
 from pm_birl.worlds import GridWorld
 
@@ -129,7 +129,8 @@ def _int_field(lower: int, *, optional: str | None = None) -> Field:
 _UNIT = Field("a number in [0, 1)", lambda v: is_real(v) and 0.0 <= v < 1.0, float)
 _POSITIVE = Field("a finite number > 0", lambda v: is_real(v) and v > 0.0, float)
 
-#: The check of every field, by name; the model cards (:mod:`pm_birl.cards`) use them too.
+#: The check of every field, by name; the model cards (:mod:`pm_birl.experiments.cards`)
+#: use them too.
 FIELDS: dict[str, Field] = {
     "size": _int_field(2),
     "n_features": _int_field(1),
@@ -627,7 +628,7 @@ def run_experiment(exp: GridworldExperiment, *, progressbar: bool = False) -> Ex
     if not isinstance(exp, GridworldExperiment):
         raise ParameterError(
             f"`exp` must be a GridworldExperiment, got {type(exp).__name__}; build one with "
-            "GridworldExperiment(...) or pm_birl.cards.load_card(path)"
+            "GridworldExperiment(...) or pm_birl.experiments.cards.load_card(path)"
         )
     logger.info("running %r", exp)
     start = time.perf_counter()

@@ -9,14 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pm_birl.cards import CardError
 from pm_birl.errors import ParameterError
-from pm_birl.testing import branching_graph
-from pm_birl.worlds.navigation.experiment import (
+from pm_birl.experiments.cards import CardError
+from pm_birl.experiments.navigation import (
     NavigationExperiment,
     experiment_from_tables,
     run_navigation_experiment,
 )
+from pm_birl.testing import branching_graph
 
 MODELS = Path(__file__).resolve().parents[3] / "models"
 CASES = (

@@ -7,9 +7,9 @@ import pytest
 import xarray as xr
 
 import pm_birl
+from pm_birl.data.preferences import TIE_RTOL, Preferences, rank_by_return, rollouts
 from pm_birl.errors import DemonstrationError, ParameterError, PMBirlError
 from pm_birl.planning import boltzmann_policy, optimal_policy, optimal_q
-from pm_birl.preferences import TIE_RTOL, Preferences, rank_by_return, rollouts
 from pm_birl.testing import dense_transitions, random_mdp
 
 
@@ -321,7 +321,7 @@ def test_ties_are_excluded_and_logged(caplog):
     world = grid()
     w = np.array([1.0, 1.0, 1.0])  # one-hot features: every step is worth 1
     trajs = [[(0, 0)], [(1, 0)], [(2, 0), (3, 0)]]
-    with caplog.at_level(logging.INFO, logger="pm_birl.preferences"):
+    with caplog.at_level(logging.INFO, logger="pm_birl.data.preferences"):
         prefs = rank_by_return(trajs, w, world)
     np.testing.assert_array_equal(prefs.pairs, [[0, 2], [1, 2]])
     assert "1 of 3 pairs tie" in caplog.text

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from pm_birl.errors import ParameterError, WorldError
-from pm_birl.worlds.navigation.behaviours import (
+from pm_birl.experiments.behaviours import (
     BEHAVIOURS,
     METRIC_NAMES,
     behaviour_scene,
@@ -21,8 +21,8 @@ from pm_birl.worlds.navigation.behaviours import (
     path_metrics,
     policy_metrics,
 )
+from pm_birl.experiments.navigation import SCENE_FEATURES
 from pm_birl.worlds.navigation.builder import build_navigation_graph
-from pm_birl.worlds.navigation.experiment import SCENE_FEATURES
 from pm_birl.worlds.navigation.presets import corridor
 
 LOBBY = SCENE_FEATURES["lobby"]
@@ -214,7 +214,7 @@ def test_expert_demonstrations_reach_the_goal_and_differ_by_behaviour(nav):
 
 @pytest.mark.parametrize("seed", range(5))
 def test_slipstream_expert_follows_the_walkers_and_direct_does_not(seed):
-    from pm_birl.worlds.navigation.experiment import NavigationExperiment
+    from pm_birl.experiments.navigation import NavigationExperiment
 
     exp = NavigationExperiment(behaviour="slipstream", scene="street", seed=seed)
     s_scene, s_graph, _, _ = np.random.SeedSequence(seed).spawn(4)
@@ -246,7 +246,7 @@ def test_policy_metrics_of_a_looping_policy_are_nan(nav):
 
 @pytest.mark.parametrize("name", ["lobby", "corridor", "airport", "street"])
 def test_preset_graphs_are_small_and_reach_the_goal(name):
-    from pm_birl.worlds.navigation.experiment import NavigationExperiment
+    from pm_birl.experiments.navigation import NavigationExperiment
 
     behaviour = {"corridor": "merge", "street": "slipstream"}.get(name, "rude")
     exp = NavigationExperiment(scene=name, behaviour=behaviour)

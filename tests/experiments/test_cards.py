@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from pm_birl.cards import Card, CardError, dump_card, load_card, read_card
 from pm_birl.errors import ParameterError, PMBirlError
 from pm_birl.experiments import GridworldExperiment
+from pm_birl.experiments.cards import Card, CardError, dump_card, load_card, read_card
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "models" / "gridworld-boltzmann.toml"
@@ -297,7 +297,7 @@ NAV_CARDS = sorted((ROOT / "models").glob("nav-*.toml"))
 
 
 def test_navigation_cards_read_as_navigation_experiments():
-    from pm_birl.worlds.navigation.experiment import NavigationExperiment
+    from pm_birl.experiments.navigation import NavigationExperiment
 
     assert {p.stem for p in NAV_CARDS} >= {"nav-polite", "nav-sociable", "nav-rude", "nav-merge"}
     for path in NAV_CARDS:

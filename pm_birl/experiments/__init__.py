@@ -1,0 +1,26 @@
+"""Experiments on top of the package: one configuration, one seed, one result.
+
+* :mod:`~pm_birl.experiments.gridworld`: :class:`GridworldExperiment` and
+  :func:`run_experiment`;
+* :mod:`~pm_birl.experiments.navigation`: :class:`NavigationExperiment` and
+  :func:`run_navigation_experiment`;
+* :mod:`~pm_birl.experiments.behaviours`: the navigation behaviours, their experts and
+  behaviour metrics;
+* :mod:`~pm_birl.experiments.cards`: model cards (TOML) that describe an experiment.
+"""
+
+from pm_birl.experiments.gridworld import ExperimentResult, GridworldExperiment, run_experiment
+from pm_birl.experiments.navigation import (
+    NavigationExperiment,
+    NavigationResult,
+    run_navigation_experiment,
+)
+
+__all__ = [
+    "ExperimentResult",
+    "GridworldExperiment",
+    "NavigationExperiment",
+    "NavigationResult",
+    "run_experiment",
+    "run_navigation_experiment",
+]
