@@ -23,6 +23,8 @@ __all__ = [
     "check_positive",
     "check_fraction",
     "check_int",
+    "check_probability",
+    "check_real",
     "is_int",
     "is_real",
     "Field",
@@ -170,6 +172,44 @@ def check_positive(name: str, value, *, error: type[PMBirlError] = ParameterErro
         raise error(f"`{name}` must be a positive number, got {value!r}") from exc
     if not np.isfinite(v) or v <= 0:
         raise error(f"`{name}` must be a finite number > 0, got {value!r}")
+    return v
+
+
+def check_real(
+    name: str,
+    value,
+    *,
+    lower: float | None = None,
+    strict: bool = False,
+    error: type[PMBirlError] = ParameterError,
+) -> float:
+    """Return ``value`` as a float, refusing booleans, non-numbers, NaN and infinity.
+
+    With ``lower``, the value must be ``>= lower`` (``> lower`` when ``strict``).
+    """
+    bound = "" if lower is None else f" {'>' if strict else '>='} {lower:g}"
+    if not is_real(value) or (
+        lower is not None and (value <= lower if strict else value < lower)
+    ):
+        raise error(f"`{name}` must be a finite number{bound}, got {value!r}")
+    return float(value)
+
+
+def check_probability(
+    name: str,
+    value,
+    *,
+    open_low: bool = False,
+    open_high: bool = False,
+    error: type[PMBirlError] = ParameterError,
+) -> float:
+    """Return ``value`` as a float in ``[0, 1]``, each end open when asked (booleans refused)."""
+    form = f"{'(' if open_low else '['}0, 1{')' if open_high else ']'}"
+    if not is_real(value):
+        raise error(f"`{name}` must be a number in {form}, got {value!r}")
+    v = float(value)
+    if not (0.0 <= v <= 1.0) or (open_low and v == 0.0) or (open_high and v == 1.0):
+        raise error(f"`{name}` must lie in {form}, got {value!r}")
     return v
 
 
