@@ -23,6 +23,7 @@ __all__ = [
     "check_positive",
     "check_fraction",
     "check_int",
+    "check_seed",
     "check_probability",
     "check_real",
     "is_int",
@@ -162,6 +163,15 @@ def check_int(name: str, value, *, lower: int, error: type[PMBirlError] = Parame
     return int(value)
 
 
+def check_seed(name: str, value, *, error: type[PMBirlError] = ParameterError) -> int | None:
+    """Return ``value`` as an int seed ``>= 0``, or None; refusing booleans and other types."""
+    if value is None:
+        return None
+    if not is_int(value) or value < 0:
+        raise error(f"`{name}` must be None or an int >= 0, got {value!r}")
+    return int(value)
+
+
 def check_positive(name: str, value, *, error: type[PMBirlError] = ParameterError) -> float:
     """Return ``value`` as a float, refusing anything that is not finite and > 0."""
     if isinstance(value, bool):
@@ -205,7 +215,7 @@ def check_probability(
 ) -> float:
     """Return ``value`` as a float in ``[0, 1]``, each end open when asked (booleans refused)."""
     form = f"{'(' if open_low else '['}0, 1{')' if open_high else ']'}"
-    if not is_real(value):
+    if not (is_real(value) or isinstance(value, float)):  # NaN is out of range, below
         raise error(f"`{name}` must be a number in {form}, got {value!r}")
     v = float(value)
     if not (0.0 <= v <= 1.0) or (open_low and v == 0.0) or (open_high and v == 1.0):

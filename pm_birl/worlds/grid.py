@@ -14,16 +14,16 @@ reward of weights ``w`` is ``R[s, a] = w[cell_type[s]]``.
 from __future__ import annotations
 
 import logging
-import numbers
 from collections.abc import Iterable
 
 import numpy as np
+import scipy.sparse as sp
 import xarray as xr
 
-from pm_birl._validation import as_finite_float_array, check_discount, check_int
+from pm_birl._validation import as_finite_float_array, check_int, check_probability, is_int
 from pm_birl.errors import ParameterError, WorldError
-from pm_birl.mdp import CompiledMDP
-from pm_birl.worlds.graph import ControllerGraph, _csr_arrays, _graph_from_mdp
+from pm_birl.worlds.compile import compile_arrays, graph_from_mdp
+from pm_birl.worlds.graph import ControllerGraph
 
 __all__ = ["GridWorld"]
 
@@ -96,12 +96,7 @@ class GridWorld(ControllerGraph):
     ) -> None:
         size = check_int("size", size, lower=2)
         K = check_int("n_features", n_features, lower=1)
-        if isinstance(slip, bool) or not isinstance(slip, numbers.Real):
-            raise ParameterError(f"`slip` must be a number in [0, 1), got {slip!r}")
-        slip = float(slip)
-        if not (0.0 <= slip < 1.0):
-            raise ParameterError(f"`slip` must lie in [0, 1), got {slip!r}")
-        discount = check_discount(discount, error=WorldError)
+        slip = check_probability("slip", slip, open_high=True)
         if seed is not None:
             seed = check_int("seed", seed, lower=0)
         S = size * size
@@ -131,15 +126,12 @@ class GridWorld(ControllerGraph):
         )
         cols = np.broadcast_to(targets[s_live][:, None, :], (s_live.size, 4, 4))
         vals = np.broadcast_to(move[None], (s_live.size, 4, 4))
-        indptr, indices, probs = _csr_arrays(rows.ravel(), cols.ravel(), vals.ravel(), (S * 4, S))
-        mask = np.broadcast_to(live[:, None], (S, 4))
-        mdp = CompiledMDP(
-            indptr=indptr,
-            indices=indices,
-            probs=probs,
-            features=np.broadcast_to(onehot[:, None, :], (S, 4, K)),
-            discount=discount,
-            action_mask=mask,
+        transitions = sp.coo_array((vals.ravel(), (rows.ravel(), cols.ravel())), shape=(S * 4, S))
+        mdp, onehot = compile_arrays(
+            transitions,
+            onehot,
+            discount,
+            action_mask=np.broadcast_to(live[:, None], (S, 4)),
             terminal=~live,
         )
         self._setup(mdp, goals=goal_idx, vertex_features=onehot)
@@ -154,22 +146,18 @@ class GridWorld(ControllerGraph):
     def _goal_indices(goals, size: int) -> np.ndarray:
         if goals is None:
             return np.zeros(0, dtype=np.int64)
-        if isinstance(goals, numbers.Integral):
+        if not isinstance(goals, Iterable):  # one goal
             goals = [goals]
         out = []
         S = size * size
         for g in goals:
-            if isinstance(g, numbers.Integral) and not isinstance(g, bool):
+            if is_int(g):
                 if not 0 <= g < S:
                     raise WorldError(
                         f"goal state {g!r} is outside the grid: expected 0 <= s < {S}"
                     )
                 out.append(int(g))
-            elif (
-                isinstance(g, tuple | list)
-                and len(g) == 2
-                and all(isinstance(x, numbers.Integral) and not isinstance(x, bool) for x in g)
-            ):
+            elif isinstance(g, tuple | list) and len(g) == 2 and all(is_int(x) for x in g):
                 r, c = g
                 if not (0 <= r < size and 0 <= c < size):
                     raise WorldError(
@@ -228,11 +216,7 @@ class GridWorld(ControllerGraph):
 
     def position(self, s: int) -> tuple[int, int]:
         """The ``(row, col)`` of state ``s``."""
-        if (
-            isinstance(s, bool)
-            or not isinstance(s, numbers.Integral)
-            or not 0 <= s < self.n_states
-        ):
+        if not is_int(s) or not 0 <= s < self.n_states:
             raise WorldError(
                 f"`s` = {s!r} is not a state: expected an int 0 <= s < {self.n_states}"
             )
@@ -242,11 +226,7 @@ class GridWorld(ControllerGraph):
     def state(self, row: int, col: int) -> int:
         """The state ``s = row * size + col`` of cell ``(row, col)``."""
         for name, v in (("row", row), ("col", col)):
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, numbers.Integral)
-                or not 0 <= v < self._size
-            ):
+            if not is_int(v) or not 0 <= v < self._size:
                 raise WorldError(
                     f"`{name}` = {v!r} is outside the grid: expected an int "
                     f"0 <= {name} < {self._size}"
@@ -286,7 +266,7 @@ class GridWorld(ControllerGraph):
     # --- lazy graph -----------------------------------------------------------------
     def _build_graph(self):
         size = self._size
-        return _graph_from_mdp(
+        return graph_from_mdp(
             self.mdp,
             vertex_features=self._vertex_features,
             targets=self._targets,

@@ -318,26 +318,25 @@ def test_from_arrays_errors():
     P[0, 0, 1] = 1.0
     P[1, 0, 0] = 1.0
     F = np.ones((2, 1))
-    with pytest.raises(
-        WorldError, match=r"`action_mask`\[0, 1\] is True but `transitions` row P\[0, 1, :\]"
-    ):
+    # the arrays are validated once, by CompiledMDP, whose messages name the row
+    with pytest.raises(WorldError, match=r"row P\[s=0, a=1, :\] sums to 0"):
         ControllerGraph.from_arrays(P, F, action_mask=np.ones((2, 2), dtype=bool))
-    with pytest.raises(WorldError, match=r"`action_mask`\[1, 0\] is False"):
+    with pytest.raises(WorldError, match=r"row P\[s=1, a=0, :\] has 1 entries.*action_mask is False"):
         ControllerGraph.from_arrays(P, F, action_mask=np.array([[True, False], [False, False]]))
     bad = P.copy()
     bad[0, 0, 1] = 0.9
-    with pytest.raises(WorldError, match=r"`transitions` row P\[0, 0, :\] sums to 0.9"):
+    with pytest.raises(WorldError, match=r"row P\[s=0, a=0, :\] sums to 0.9"):
         ControllerGraph.from_arrays(bad, F)
     bad = P.copy()
     bad[0, 0] = [1.5, -0.5]
-    with pytest.raises(WorldError, match=r"P\[0, 0, 0\] = 1.5 is not a probability"):
+    with pytest.raises(WorldError, match=r"P\[s=0, a=0, s'=1\] = -0.5 is negative"):
         ControllerGraph.from_arrays(bad, F)
     bad = P.copy()
     bad[1, 0, 0] = np.nan
     with pytest.raises(WorldError, match=r"`transitions` must be finite.*\[1, 0, 0\]"):
         ControllerGraph.from_arrays(bad, F)
     sparse_nan = sp.csr_array(np.array([[0.0, np.nan], [1.0, 0.0]]))
-    with pytest.raises(WorldError, match=r"P\[0, 0, 1\] = nan is not a probability"):
+    with pytest.raises(WorldError, match=r"`probs` must be finite.*nan"):
         ControllerGraph.from_arrays(sparse_nan, F)
     with pytest.raises(WorldError, match=r"shape \(S \* A, S\).*\(3, 2\)"):
         ControllerGraph.from_arrays(sp.csr_array(np.ones((3, 2)) / 2), F)
@@ -353,7 +352,7 @@ def test_from_arrays_errors():
         ControllerGraph.from_arrays(P, np.array([[np.inf], [0.0]]))
     dead = P.copy()
     dead[1] = 0.0
-    with pytest.raises(WorldError, match=r"state 1 has no available action"):
+    with pytest.raises(WorldError, match=r"state 1 has no outgoing edge \(no available action\)"):
         ControllerGraph.from_arrays(dead, F)
     with pytest.raises(WorldError, match=r"`terminal` must be a boolean array"):
         ControllerGraph.from_arrays(P, F, terminal=[1])
