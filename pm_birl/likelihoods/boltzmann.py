@@ -14,10 +14,10 @@ import pytensor.tensor as pt
 
 from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError
-from pm_birl.likelihoods.spec import ModelSpec, attach_spec
+from pm_birl.likelihoods.spec import record_spec
 from pm_birl.ops.optimal_q import MDPTensors, optimal_q
 from pm_birl.planning import as_mdp
-from pm_birl.priors import _is_dist, rationality, weight_prior
+from pm_birl.priors import rationality, weight_prior
 
 __all__ = ["boltzmann_model", "world_data"]
 
@@ -106,8 +106,8 @@ def boltzmann_model(
         ``pm.CustomDist`` that draws from ``pm.Categorical`` and whose logp is the
         log-softmax, finite where a demonstrated action's probability underflows).
         Data: the world arrays (:func:`world_data`), ``demo_state``, ``demo_action`` and
-        ``demo_trajectory``. The model carries a :class:`~pm_birl.likelihoods.spec.ModelSpec`
-        (:func:`~pm_birl.likelihoods.spec.model_spec`) for PolicyWalk and AVRIL.
+        ``demo_trajectory``. :func:`~pm_birl.likelihoods.spec.model_spec` reads its
+        :class:`~pm_birl.likelihoods.spec.ModelSpec` for PolicyWalk and AVRIL.
 
     Examples
     --------
@@ -149,16 +149,6 @@ def boltzmann_model(
             observed=demo_action,
             dims="demo",
         )
-    spec = ModelSpec(
-        likelihood="boltzmann",
-        world=mdp,
-        prior=None if _is_dist(prior) else prior.lower(),
-        prior_scale=float(prior_scale),
-        beta=None if _is_dist(beta) else float(beta),
-        data={
-            "demo_state": demos.states,
-            "demo_action": demos.actions,
-            "demo_trajectory": demos.trajectory,
-        },
+    return record_spec(
+        model, likelihood="boltzmann", world=mdp, prior=prior, prior_scale=prior_scale, beta=beta
     )
-    return attach_spec(model, spec)

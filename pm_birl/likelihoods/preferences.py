@@ -19,9 +19,9 @@ import pytensor.tensor as pt
 
 from pm_birl.data.preferences import Preferences
 from pm_birl.errors import DemonstrationError, ParameterError
-from pm_birl.likelihoods.spec import ModelSpec, attach_spec
+from pm_birl.likelihoods.spec import record_spec
 from pm_birl.planning import as_mdp
-from pm_birl.priors import _is_dist, rationality, weight_prior
+from pm_birl.priors import rationality, weight_prior
 
 __all__ = ["NORMALIZATIONS", "preference_model"]
 
@@ -71,8 +71,8 @@ def preference_model(
         ``normalize="unit"`` a deterministic ``w`` (dims ``feature``). Observed
         ``preferences`` (dims ``pair``):
         ``pm.Bernoulli(logit_p=beta * (phi_better - phi_worse) @ w)``, observed 1 ("the
-        second trajectory won"). The model carries a
-        :class:`~pm_birl.likelihoods.spec.ModelSpec` with ``likelihood="preference"`` and
+        second trajectory won"). Its
+        :class:`~pm_birl.likelihoods.spec.ModelSpec` has ``likelihood="preference"`` and
         ``data={"phi_worse", "phi_better"}``.
 
     Raises
@@ -143,12 +143,12 @@ def preference_model(
         pm.Bernoulli(
             "preferences", logit_p=b * ((better - worse) @ w), observed=preferred, dims="pair"
         )
-    spec = ModelSpec(
+    return record_spec(
+        model,
         likelihood="preference",
         world=mdp,
-        prior=None if _is_dist(prior) else prior.lower(),
-        prior_scale=float(prior_scale),
-        beta=None if _is_dist(beta) else float(beta),
-        data={"phi_worse": phi_worse, "phi_better": phi_better},
+        prior=prior,
+        prior_scale=prior_scale,
+        beta=beta,
+        prior_on="w_raw" if normalize == "unit" else "w",
     )
-    return attach_spec(model, spec)

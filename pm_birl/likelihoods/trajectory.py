@@ -32,13 +32,13 @@ from pm_birl.likelihoods.boltzmann import (
     _boltzmann_logp,
     world_data,
 )
-from pm_birl.likelihoods.spec import ModelSpec, attach_spec, model_spec
+from pm_birl.likelihoods.spec import model_spec, record_spec
 from pm_birl.mdp import CompiledMDP
 from pm_birl.ops.optimal_q import optimal_q
 from pm_birl.ops.trajectory_values import contract_counts
 from pm_birl.planning import as_mdp
 from pm_birl.planning import optimal_q as plan_optimal_q
-from pm_birl.priors import _is_dist, rationality, weight_prior
+from pm_birl.priors import rationality, weight_prior
 
 __all__ = [
     "check_trajectories",
@@ -234,8 +234,8 @@ def trajectory_model(
         ``expert_counts`` (dims expert, state, action) and ``generated_counts`` (dims
         generated, state, action); observed ``trajectories`` (dims ``expert``, all 0): a
         ``pm.CustomDist`` drawing from ``pm.Categorical(logit_p=beta * [zeta_e, zeta_1,
-        ..., zeta_k])`` with a log-softmax logp. It carries a
-        :class:`~pm_birl.likelihoods.spec.ModelSpec` with ``likelihood="trajectory"``.
+        ..., zeta_k])`` with a log-softmax logp. Its
+        :class:`~pm_birl.likelihoods.spec.ModelSpec` has ``likelihood="trajectory"``.
 
     Raises
     ------
@@ -287,19 +287,8 @@ def trajectory_model(
             observed=np.zeros(n_expert, dtype=np.int64),
             dims="expert",
         )
-    return attach_spec(
-        model, _spec(mdp, prior, prior_scale, beta, expert_counts, generated_counts)
-    )
-
-
-def _spec(mdp, prior, prior_scale, beta, expert_counts, generated_counts) -> ModelSpec:
-    return ModelSpec(
-        likelihood="trajectory",
-        world=mdp,
-        prior=None if _is_dist(prior) else prior.lower(),
-        prior_scale=float(prior_scale),
-        beta=None if _is_dist(beta) else float(beta),
-        data={"expert_counts": expert_counts, "generated_counts": generated_counts},
+    return record_spec(
+        model, likelihood="trajectory", world=mdp, prior=prior, prior_scale=prior_scale, beta=beta
     )
 
 
@@ -308,7 +297,7 @@ def set_generated(model: pm.Model, generated: Demonstrations) -> None:
 
     The set may grow or shrink; ``generated_counts`` and the ``generated`` coords are
     updated with ``pm.set_data`` (functions compiled from the model see the new set
-    without recompiling), and the model's spec is replaced.
+    without recompiling); the model's spec reads the new counts.
 
     Parameters
     ----------
@@ -328,13 +317,3 @@ def set_generated(model: pm.Model, generated: Demonstrations) -> None:
     counts = _check_generated(spec.world, generated)
     with model:
         pm.set_data({"generated_counts": counts}, coords={"generated": np.arange(counts.shape[0])})
-    new = ModelSpec(
-        likelihood="trajectory",
-        world=spec.world,
-        weights=spec.weights,
-        prior=spec.prior,
-        prior_scale=spec.prior_scale,
-        beta=spec.beta,
-        data={"expert_counts": spec.data["expert_counts"], "generated_counts": counts},
-    )
-    attach_spec(model, new)

@@ -525,10 +525,11 @@ def test_trajectory_posterior_matches_the_exact_lattice_posterior(trajectory_sma
 
 def test_a_preference_spec_is_refused():
     """Only the Boltzmann and trajectory likelihoods are functions of Q* the walk knows."""
-    from pm_birl.likelihoods.spec import ModelSpec, attach_spec
+    from pm_birl.data.preferences import rank_by_return, rollouts
 
-    with pm.Model() as model:
-        pm.Uniform("w", -1.0, 1.0, shape=2)
-    attach_spec(model, ModelSpec(likelihood="preference", world=None, prior="uniform"))
+    world = pm_birl.GridWorld(size=3, n_features=2, seed=0)
+    w = np.array([1.0, -1.0])
+    trajs = rollouts(world, w, n_trajectories=4, horizon=4, beta=[None, 0.5], rng=0)
+    model = pm_birl.preference_model(world, rank_by_return(trajs, w, world), prior="uniform")
     with model, pytest.raises(ParameterError, match=r"'preference' likelihood.*'trajectory'"):
         PolicyWalk(delta=0.1)
