@@ -321,7 +321,9 @@ def test_from_arrays_errors():
     # the arrays are validated once, by CompiledMDP, whose messages name the row
     with pytest.raises(WorldError, match=r"row P\[s=0, a=1, :\] sums to 0"):
         ControllerGraph.from_arrays(P, F, action_mask=np.ones((2, 2), dtype=bool))
-    with pytest.raises(WorldError, match=r"row P\[s=1, a=0, :\] has 1 entries.*action_mask is False"):
+    with pytest.raises(
+        WorldError, match=r"row P\[s=1, a=0, :\] has 1 entries.*action_mask is False"
+    ):
         ControllerGraph.from_arrays(P, F, action_mask=np.array([[True, False], [False, False]]))
     bad = P.copy()
     bad[0, 0, 1] = 0.9

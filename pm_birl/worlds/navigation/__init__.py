@@ -12,13 +12,16 @@
 * :mod:`~pm_birl.worlds.navigation.controllers`: the POSQ steering controller of a
   differential-drive robot, simulated under noise (:class:`POSQController`);
 * :mod:`~pm_birl.worlds.navigation.builder`: :func:`build_navigation_graph`, which samples
-  and refines the controller graph of a scene (:class:`NavigationGraph`).
+  and refines the controller graph of a scene (growing it with
+  :mod:`~pm_birl.worlds.navigation.sampler`);
+* :mod:`~pm_birl.worlds.navigation.graph`: its result, :class:`NavigationGraph` (poses,
+  controller trajectories, policy paths, rollouts, drawing).
 
 See ``docs/navigation.md`` for the formulas and units and ``docs/controller_graphs.md``
 for the controller and the construction.
 """
 
-from pm_birl.worlds.navigation.builder import NavigationGraph, build_navigation_graph
+from pm_birl.worlds.navigation.builder import build_navigation_graph
 from pm_birl.worlds.navigation.controllers import EdgeEvaluation, POSQController, Rollouts
 from pm_birl.worlds.navigation.crowd import SocialForceModel
 from pm_birl.worlds.navigation.features import (
@@ -27,6 +30,7 @@ from pm_birl.worlds.navigation.features import (
     FEATURE_UNITS,
     FeatureParameters,
 )
+from pm_birl.worlds.navigation.graph import NavigationGraph
 from pm_birl.worlds.navigation.plotting import plot_scene
 from pm_birl.worlds.navigation.presets import (
     REFERENCE_COSTS,

@@ -36,24 +36,24 @@ sizes and times.
 from __future__ import annotations
 
 import logging
-import math
-import numbers
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import networkx as nx
 import numpy as np
-import scipy.sparse as sp
 
-from pm_birl._validation import as_finite_float_array, check_discount, check_int
+from pm_birl._validation import (
+    as_finite_float_array,
+    check_discount,
+    check_int,
+    check_probability,
+    check_real,
+    is_real,
+)
 from pm_birl.errors import DemonstrationError, ParameterError, WorldError
-from pm_birl.mdp import CompiledMDP
-from pm_birl.planning import policy_iteration
 from pm_birl.worlds.graph import ControllerGraph
-from pm_birl.worlds.navigation.controllers import POSQController, _positive
-
-if TYPE_CHECKING:
-    from matplotlib.axes import Axes
+from pm_birl.worlds.navigation.controllers import POSQController
+from pm_birl.worlds.navigation.graph import NavigationGraph
+from pm_birl.worlds.navigation.sampler import GraphSampler
 
 __all__ = ["NavigationGraph", "build_navigation_graph", "HEADING_MODES"]
 
@@ -64,375 +64,8 @@ HEADING_MODES = ("goal", "sample")
 
 
 # ---------------------------------------------------------------------------------------
-# the result
-# ---------------------------------------------------------------------------------------
-class NavigationGraph:
-    """A controller graph of a navigation scene, with the poses and trajectories to draw it.
-
-    Parameters
-    ----------
-    world : ControllerGraph
-        Vertices ``0 .. S-1``; vertex ``s`` carries ``pose`` (shape ``(3,)``); edge
-        ``u -> v`` carries ``action``, ``probability``, ``features``, ``duration`` (s) and
-        ``trajectory`` (shape ``(T, 3)``, the nominal run from the pose of ``u`` to within
-        the arrival tolerance of ``v``). The goal is the only terminal vertex.
-    scene : Scene
-        The scene the graph was built on.
-    start_vertex, goal_vertex : int
-        The vertex of the scene's start pose and the goal vertex.
-    dt : float
-        Time step of the trajectories (s).
-
-    Notes
-    -----
-    State ``s`` of :attr:`mdp` is vertex ``s``. Action slot ``a`` of state ``s`` is the
-    edge with ``action == a``; slots are ``0 .. deg(s) - 1``, into the goal first, then by
-    increasing duration. ``targets[s, a]`` is that edge's target vertex (-1 where the slot
-    is unavailable). A failed controller leaves the robot at ``s`` (the
-    :class:`ControllerGraph` default), so ``P[s, a, targets[s, a]] = probability`` and
-    ``P[s, a, s] = 1 - probability``.
-    """
-
-    def __init__(
-        self,
-        world: ControllerGraph,
-        *,
-        scene,
-        start_vertex: int,
-        goal_vertex: int,
-        dt: float,
-    ) -> None:
-        if not isinstance(world, ControllerGraph):
-            raise TypeError(f"`world` must be a ControllerGraph, got {type(world).__name__}")
-        self._world = world
-        self.scene = scene
-        self.start_vertex = int(start_vertex)
-        self.goal_vertex = int(goal_vertex)
-        self.dt = float(dt)
-        g = world.graph
-        S, A = world.n_states, world.n_actions
-        self._poses = np.array([g.nodes[s]["pose"] for s in range(S)], dtype=np.float64)
-        self._targets = np.full((S, A), -1, dtype=np.int64)
-        self._durations = np.full((S, A), np.nan)
-        self._trajectories: dict[tuple[int, int], np.ndarray] = {}
-        for u, v, d in g.edges(data=True):
-            a = int(d["action"])
-            self._targets[u, a] = v
-            self._durations[u, a] = d["duration"]
-            self._trajectories[(u, a)] = d["trajectory"]
-
-    # --- the world ------------------------------------------------------------------
-    @property
-    def world(self) -> ControllerGraph:
-        """The :class:`ControllerGraph`."""
-        return self._world
-
-    @property
-    def mdp(self) -> CompiledMDP:
-        """The compiled planner arrays, so that ``pm_birl.planning.as_mdp(nav)`` works."""
-        return self._world.mdp
-
-    @property
-    def graph(self) -> nx.DiGraph:
-        """The networkx graph (see the class docstring for its attributes)."""
-        return self._world.graph
-
-    @property
-    def n_states(self) -> int:
-        """Number of vertices ``S``."""
-        return self._world.n_states
-
-    @property
-    def n_actions(self) -> int:
-        """Number of action slots ``A`` (the largest out-degree)."""
-        return self._world.n_actions
-
-    @property
-    def n_edges(self) -> int:
-        """Number of controllers (edges)."""
-        return self._world.graph.number_of_edges()
-
-    @property
-    def feature_names(self) -> tuple[str, ...]:
-        """The ``K`` feature names."""
-        return self._world.feature_names
-
-    @property
-    def discount(self) -> float:
-        """The discount factor."""
-        return self._world.discount
-
-    @property
-    def poses(self) -> np.ndarray:
-        """Vertex poses ``(x, y, theta)``, shape ``(S, 3)`` (a copy)."""
-        return self._poses.copy()
-
-    @property
-    def targets(self) -> np.ndarray:
-        """Nominal target vertex of each pair, shape ``(S, A)``, -1 where unavailable (a copy)."""
-        return self._targets.copy()
-
-    @property
-    def durations(self) -> np.ndarray:
-        """Nominal duration (s) of each controller, shape ``(S, A)``, NaN where unavailable."""
-        return self._durations.copy()
-
-    def trajectory(self, s: int, a: int) -> np.ndarray:
-        """Nominal trajectory of action ``a`` at vertex ``s``, shape ``(T, 3)`` (a copy).
-
-        Raises
-        ------
-        WorldError
-            If slot ``a`` is not an available action of vertex ``s``.
-        """
-        key = (int(s), int(a))
-        if key not in self._trajectories:
-            raise WorldError(
-                f"action {a!r} is not available at vertex {s!r}: expected 0 <= s < "
-                f"{self.n_states} and a slot with action_mask[s, a] True"
-            )
-        return self._trajectories[key].copy()
-
-    # --- paths ----------------------------------------------------------------------
-    def _check_policy(self, policy) -> np.ndarray:
-        pi = np.asarray(policy)
-        S = self.n_states
-        if pi.shape != (S,) or not np.issubdtype(pi.dtype, np.integer):
-            raise WorldError(
-                f"`policy` must be an int array of shape ({S},) (one action slot per vertex), "
-                f"got {pi.dtype} array of shape {pi.shape}"
-            )
-        mask = self.mdp.action_mask
-        live = ~self.mdp.terminal
-        bad = live & ((pi < 0) | (pi >= self.n_actions))
-        if not bad.any():
-            bad = live & ~mask[np.arange(S), np.clip(pi, 0, self.n_actions - 1)]
-        if bad.any():
-            s = int(np.flatnonzero(bad)[0])
-            raise WorldError(f"`policy`[{s}] = {int(pi[s])} is not an available action at {s}")
-        return pi.astype(np.int64)
-
-    def _check_vertex(self, name: str, s) -> int:
-        if (
-            isinstance(s, bool)
-            or not isinstance(s, numbers.Integral)
-            or not 0 <= s < self.n_states
-        ):
-            raise WorldError(f"`{name}` must be a vertex 0 <= s < {self.n_states}, got {s!r}")
-        return int(s)
-
-    def vertex_path(self, policy, *, start: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Vertices and actions of ``policy`` from ``start`` when every controller succeeds.
-
-        Parameters
-        ----------
-        policy : array_like of int, shape (S,)
-            Deterministic policy (action slot per vertex).
-        start : int, optional
-            First vertex; :attr:`start_vertex` by default.
-
-        Returns
-        -------
-        vertices : ndarray of int64, shape (n + 1,)
-            From ``start`` to the goal.
-        actions : ndarray of int64, shape (n,)
-            ``actions[i]`` is taken at ``vertices[i]``.
-
-        Raises
-        ------
-        WorldError
-            For an invalid policy or start, or a policy whose nominal path revisits a
-            vertex (it never reaches the goal).
-        """
-        pi = self._check_policy(policy)
-        s = self.start_vertex if start is None else self._check_vertex("start", start)
-        verts, acts, seen = [s], [], {s}
-        while not self.mdp.terminal[s]:
-            a = int(pi[s])
-            s = int(self._targets[s, a])
-            if s in seen:
-                raise WorldError(
-                    f"`policy` loops: its nominal path from vertex {verts[0]} returns to vertex "
-                    f"{s} after {len(acts) + 1} controllers without reaching the goal"
-                )
-            acts.append(a)
-            verts.append(s)
-            seen.add(s)
-        return np.array(verts, dtype=np.int64), np.array(acts, dtype=np.int64)
-
-    def path(self, policy=None, *, vertices=None, start: int | None = None) -> np.ndarray:
-        """The concatenated nominal trajectory of a policy or a vertex sequence.
-
-        Parameters
-        ----------
-        policy : array_like of int, shape (S,), optional
-            Follow this policy from ``start`` (see :meth:`vertex_path`).
-        vertices : array_like of int, shape (n + 1,), optional
-            Instead of a policy, a sequence of vertices, each pair joined by an edge.
-        start : int, optional
-            First vertex of a policy's path; :attr:`start_vertex` by default.
-
-        Returns
-        -------
-        ndarray, shape (T, 3)
-            Poses every ``dt`` seconds; each edge's trajectory starts at its source
-            vertex's pose, so a jump of at most the arrival tolerance separates two edges.
-
-        Raises
-        ------
-        WorldError
-            If neither or both of ``policy`` and ``vertices`` are given, or two consecutive
-            vertices are not joined by an edge.
-        """
-        if (policy is None) == (vertices is None):
-            raise WorldError("give exactly one of `policy` and `vertices`")
-        if policy is not None:
-            verts, acts = self.vertex_path(policy, start=start)
-        else:
-            verts = np.asarray(vertices)
-            if verts.ndim != 1 or verts.size < 1 or not np.issubdtype(verts.dtype, np.integer):
-                raise WorldError(
-                    f"`vertices` must be a 1-D int array of vertices, got {verts.dtype} array "
-                    f"of shape {verts.shape}"
-                )
-            acts = []
-            for i, (u, v) in enumerate(zip(verts[:-1], verts[1:], strict=True)):
-                u = self._check_vertex(f"vertices[{i}]", u)
-                hit = np.flatnonzero(self._targets[u] == v)
-                if hit.size == 0:
-                    raise WorldError(
-                        f"`vertices`[{i}] = {u} and `vertices`[{i + 1}] = {int(v)} are not "
-                        "joined by an edge (controller)"
-                    )
-                acts.append(int(hit[0]))
-        pieces = [self._poses[int(verts[0])][None, :]]
-        for u, a in zip(verts[:-1], acts, strict=True):
-            pieces.append(self._trajectories[(int(u), int(a))][1:])
-        return np.concatenate(pieces, axis=0)
-
-    def rollout(
-        self,
-        policy,
-        *,
-        rng: np.random.Generator | int | None,
-        start: int | None = None,
-        max_steps: int = 1000,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Sample one episode of ``policy`` from the graph's transition probabilities.
-
-        Parameters
-        ----------
-        policy : array_like of int, shape (S,)
-        rng : Generator or int
-        start : int, optional
-            :attr:`start_vertex` by default.
-        max_steps : int, default 1000
-            Most controllers executed (an episode that has not arrived stops there).
-
-        Returns
-        -------
-        states : ndarray of int64, shape (n + 1,)
-            Visited vertices (a failed controller repeats its source vertex).
-        actions : ndarray of int64, shape (n,)
-        """
-        pi = self._check_policy(policy)
-        if rng is None:
-            raise ParameterError("`rng` must be a Generator or an int seed, got None")
-        if isinstance(max_steps, bool) or not isinstance(max_steps, numbers.Integral):
-            raise ParameterError(f"`max_steps` must be an int >= 1, got {max_steps!r}")
-        if max_steps < 1:
-            raise ParameterError(f"`max_steps` must be an int >= 1, got {max_steps!r}")
-        gen = np.random.default_rng(rng)
-        mdp = self.mdp
-        A = mdp.n_actions
-        s = self.start_vertex if start is None else self._check_vertex("start", start)
-        states, actions = [s], []
-        for _ in range(int(max_steps)):
-            if mdp.terminal[s]:
-                break
-            a = int(pi[s])
-            lo, hi = mdp.indptr[s * A + a], mdp.indptr[s * A + a + 1]
-            s = int(gen.choice(mdp.indices[lo:hi], p=mdp.probs[lo:hi]))
-            actions.append(a)
-            states.append(s)
-        return np.array(states, dtype=np.int64), np.array(actions, dtype=np.int64)
-
-    # --- drawing --------------------------------------------------------------------
-    def plot(self, ax: Axes | None = None, policy=None) -> Axes:
-        """Draw the vertices (with headings), every edge's trajectory, start, goal and a policy.
-
-        Parameters
-        ----------
-        ax : matplotlib Axes, optional
-            New figure by default.
-        policy : array_like of int, shape (S,), optional
-            Its nominal path from the start is drawn in bold.
-
-        Returns
-        -------
-        Axes
-        """
-        if ax is None:
-            import matplotlib.pyplot as plt
-
-            _, ax = plt.subplots(figsize=(6, 6))
-        from matplotlib.collections import LineCollection
-        from matplotlib.patches import Circle, Rectangle
-
-        from pm_birl.worlds.navigation.plotting import plot_scene
-        from pm_birl.worlds.navigation.scene import Scene
-
-        width, height = (float(v) for v in self.scene.area)
-        if isinstance(self.scene, Scene):
-            plot_scene(self.scene, ax=ax, personal_space=False)
-        else:
-            ax.add_patch(Rectangle((0, 0), width, height, fill=False, color="k", lw=1))
-            goal = self._poses[self.goal_vertex]
-            ax.add_patch(
-                Circle(goal[:2], float(self.scene.goal_radius), color="C2", alpha=0.4, zorder=2)
-            )
-        segs = [traj[:, :2] for traj in self._trajectories.values()]
-        ax.add_collection(LineCollection(segs, colors="0.6", linewidths=0.4, zorder=1))
-        P = self._poses
-        live = np.arange(self.n_states) != self.goal_vertex
-        ax.quiver(
-            P[live, 0], P[live, 1], np.cos(P[live, 2]), np.sin(P[live, 2]),
-            angles="xy", scale_units="xy", scale=4.0, width=0.004, color="C0", zorder=2,
-        )  # fmt: skip
-        ax.plot(P[live, 0], P[live, 1], ".", color="C0", ms=3, zorder=2)
-        st = P[self.start_vertex]
-        ax.plot(st[0], st[1], "s", color="C3", ms=7, zorder=3, label="start")
-        if policy is not None:
-            path = self.path(policy)
-            ax.plot(path[:, 0], path[:, 1], "-", color="C3", lw=2, zorder=3, label="policy")
-        ax.set_xlim(0, width)
-        ax.set_ylim(0, height)
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        return ax
-
-    def __repr__(self) -> str:
-        return (
-            f"NavigationGraph(S={self.n_states}, A={self.n_actions}, edges={self.n_edges}, "
-            f"features={list(self.feature_names)}, start={self.start_vertex}, "
-            f"goal={self.goal_vertex})"
-        )
-
-
-# ---------------------------------------------------------------------------------------
 # parameter checks
 # ---------------------------------------------------------------------------------------
-def _probability(name: str, value, *, open_low: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ParameterError(f"`{name}` must be a number in [0, 1], got {value!r}")
-    v = float(value)
-    if not (0.0 <= v <= 1.0) or (open_low and v == 0.0):
-        form = "(0, 1]" if open_low else "[0, 1]"
-        raise ParameterError(f"`{name}` must lie in {form}, got {value!r}")
-    return v
-
-
 def _duration_range(value, controller: POSQController) -> tuple[float, float]:
     try:
         lo, hi = value
@@ -440,9 +73,7 @@ def _duration_range(value, controller: POSQController) -> tuple[float, float]:
         raise ParameterError(
             f"`duration_range` must be a pair (min, max) of seconds, got {value!r}"
         ) from None
-    lo = float(lo) if isinstance(lo, numbers.Real) and not isinstance(lo, bool) else math.nan
-    hi = float(hi) if isinstance(hi, numbers.Real) and not isinstance(hi, bool) else math.nan
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
+    if not (is_real(lo) and is_real(hi) and 0 <= lo < hi):
         raise ParameterError(
             f"`duration_range` must be (min, max) seconds with 0 <= min < max, got {value!r}"
         )
@@ -473,227 +104,6 @@ def _demonstration_poses(demonstrations, spacing: float) -> list[np.ndarray]:
     if not out:
         raise DemonstrationError("`demonstrations` must hold at least one path, got none")
     return out
-
-
-# ---------------------------------------------------------------------------------------
-# the builder
-# ---------------------------------------------------------------------------------------
-class _Builder:
-    """Growing vertex and edge sets; vertex 0 is the start, vertex 1 the goal."""
-
-    def __init__(self, scene, controller, *, params: dict, rng: np.random.Generator):
-        self.scene = scene
-        self.ctl = controller
-        self.p = params
-        self.rng = rng
-        self.goal = 1
-        goal_xy = np.asarray(scene.goal, dtype=np.float64)
-        start = np.asarray(scene.start, dtype=np.float64)
-        approach = math.atan2(goal_xy[1] - start[1], goal_xy[0] - start[0])
-        self.poses = np.array([start, [goal_xy[0], goal_xy[1], approach]], dtype=np.float64)
-        self.edges: dict[tuple[int, int], tuple] = {}  # (u, v) -> (prob, dur, traj, feats)
-        self.n_candidates = 0
-        F = len(scene.feature_names)
-        self.time = params["time_feature"] is not None
-        self.K = F + int(self.time)
-
-    # --- vertices ---------------------------------------------------------------------
-    def headings(self, xy: np.ndarray) -> np.ndarray:
-        if self.p["heading"] == "goal":
-            d = np.asarray(self.scene.goal, dtype=np.float64)[None, :] - xy
-            return np.arctan2(d[:, 1], d[:, 0])
-        return self.rng.uniform(-np.pi, np.pi, size=xy.shape[0])
-
-    def _free(self, xy: np.ndarray) -> np.ndarray:
-        return np.asarray(self.scene.is_free(xy), dtype=bool)
-
-    def accept(self, xy: np.ndarray, limit: int) -> np.ndarray:
-        """Free positions of ``xy`` at least ``min_separation`` from all vertices, in order."""
-        if xy.shape[0] == 0 or limit <= 0:
-            return np.empty((0, 2))
-        xy = xy[self._free(xy)]
-        taken = list(self.poses[:, :2])
-        out = []
-        sep = self.p["min_separation"]
-        for q in xy:
-            if len(out) >= limit:
-                break
-            if np.min(np.hypot(*(np.asarray(taken) - q).T)) >= sep:
-                out.append(q)
-                taken.append(q)
-        return np.asarray(out).reshape(-1, 2)
-
-    def add(self, poses: np.ndarray) -> np.ndarray:
-        ids = np.arange(len(self.poses), len(self.poses) + len(poses))
-        self.poses = np.concatenate([self.poses, poses.reshape(-1, 3)], axis=0)
-        return ids
-
-    # --- edges ------------------------------------------------------------------------
-    def connect(self, new: np.ndarray) -> None:
-        """Simulate every candidate controller between ``new`` and the vertices near them."""
-        if new.size == 0:
-            return
-        xy = self.poses[:, :2]
-        d = np.hypot(*(xy[new][:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
-        near = d <= self.p["connection_radius"]
-        pairs = set()
-        for i, u in enumerate(new):
-            for v in np.flatnonzero(near[i]):
-                v = int(v)
-                if v == u:
-                    continue
-                if u != self.goal:
-                    pairs.add((int(u), v))
-                if v != self.goal:
-                    pairs.add((v, int(u)))
-        pairs = sorted(p for p in pairs if p not in self.edges)
-        if not pairs:
-            return
-        self.n_candidates += len(pairs)
-        src = np.array([p[0] for p in pairs])
-        dst = np.array([p[1] for p in pairs])
-        starts = self.poses[src]
-        targets = self.poses[dst].copy()
-        to_goal = dst == self.goal
-        gxy = self.poses[self.goal, :2]
-        targets[to_goal, 2] = np.arctan2(gxy[1] - starts[to_goal, 1], gxy[0] - starts[to_goal, 0])
-        pos_tol = np.where(to_goal, float(self.scene.goal_radius), self.ctl.position_tolerance)
-        head_tol = np.where(to_goal, math.pi, self.ctl.heading_tolerance)
-        ev = self.ctl.evaluate_edges(
-            self.scene, starts, targets, rng=self.rng,
-            position_tolerance=pos_tol, heading_tolerance=head_tol,
-        )  # fmt: skip
-        lo, hi = self.p["duration_range"]
-        keep = (
-            ev.success
-            & (ev.duration >= lo)
-            & (ev.duration <= hi)
-            & (ev.probability >= self.p["min_success"])
-            & (ev.probability > 0)
-        )
-        for j in np.flatnonzero(keep):
-            f = ev.features[j]
-            if self.time:
-                f = np.append(f, ev.duration[j])
-            self.edges[pairs[j]] = (
-                float(ev.probability[j]),
-                float(ev.duration[j]),
-                ev.trajectories[j],
-                f,
-            )
-
-    def selected(self) -> dict[int, list[tuple[int, tuple]]]:
-        """Out-edges of each vertex, into the goal first then by duration, capped in number."""
-        out: dict[int, list] = {}
-        for (u, v), rec in self.edges.items():
-            out.setdefault(u, []).append((v, rec))
-        cap = self.p["max_out_degree"]
-        for u in out:
-            out[u].sort(key=lambda e: (e[0] != self.goal, e[1][1], e[0]))
-            out[u] = out[u][:cap]
-        return out
-
-    def solve(self):
-        """Reachable part of the current graph and its values, or None without any edge.
-
-        Returns ``(kept, world, V, best)``: the vertices that reach the goal (sorted), the
-        ControllerGraph on them (vertex ``i`` is ``kept[i]``), their optimal values, and the
-        vertices of the best policy's path from the start (empty if the start is not kept).
-        """
-        out = self.selected()
-        G = self.reach_graph(out)
-        if self.goal not in G:
-            return None
-        kept = sorted(nx.ancestors(G, self.goal) | {self.goal})
-        if len(kept) == 1:  # nothing reaches the goal yet
-            return None
-        index = {v: i for i, v in enumerate(kept)}
-        S, g = len(kept), index[self.goal]
-        w = self.p["weights"]
-        src, slot, dst, prob, rew = [], [], [], [], []
-        for u in kept:
-            if u == self.goal:
-                continue
-            a = 0
-            for v, (p, dur, _traj, f) in out[u]:
-                if v in index:
-                    src.append(index[u])
-                    slot.append(a)
-                    dst.append(index[v])
-                    prob.append(p)
-                    rew.append(-dur if w is None else float(f @ w))
-                    a += 1
-        src, slot, dst = np.array(src), np.array(slot), np.array(dst)
-        prob, rew = np.array(prob), np.array(rew)
-        A = int(slot.max()) + 1
-        rows = src * A + slot
-        fail = prob < 1.0  # a failed controller stays at its source
-        P = sp.coo_array(
-            (
-                np.concatenate([prob, 1.0 - prob[fail]]),
-                (np.concatenate([rows, rows[fail]]), np.concatenate([dst, src[fail]])),
-            ),
-            shape=(S * A, S),
-        ).tocsr()
-        feats = np.zeros((S, A, 1))
-        feats[src, slot, 0] = rew
-        term = np.zeros(S, dtype=bool)
-        term[g] = True
-        world = ControllerGraph.from_arrays(P, feats, self.p["discount"], terminal=term)
-        res = policy_iteration(world, np.ones(1))
-        best: list[int] = []
-        if 0 in index:
-            targets = np.full((S, A), -1, dtype=np.int64)
-            targets[src, slot] = dst
-            s, seen = index[0], set()
-            while s != g and s not in seen:
-                seen.add(s)
-                best.append(kept[s])
-                s = int(targets[s, int(res.policy[s])])
-        return kept, world, res.V, best
-
-    def reach_graph(self, out=None) -> nx.DiGraph:
-        """Vertices joined by the selected controllers (networkx, vertices are ids)."""
-        G = nx.DiGraph()
-        G.add_nodes_from(range(len(self.poses)))
-        for u, lst in (self.selected() if out is None else out).items():
-            for v, _ in lst:
-                G.add_edge(u, v)
-        return G
-
-    def expand_choice(self, state) -> int:
-        """One vertex to sample around (see the module docstring)."""
-        live = [v for v in range(len(self.poses)) if v != self.goal]
-        if state is None or 0 not in state[0]:
-            # not connected yet: grow the start's and the goal's trees (as a bidirectional
-            # RRT does), never isolated vertices
-            G = self.reach_graph()
-            fwd = sorted(nx.descendants(G, 0) | {0})
-            back = sorted(nx.ancestors(G, self.goal) | {self.goal})
-            u = self.rng.random()
-            if u < 1 / 3:
-                return int(self.rng.choice(fwd))
-            if u < 2 / 3:
-                return int(self.rng.choice(back))
-            a, b = self.poses[fwd, :2], self.poses[back, :2]
-            gap = np.hypot(*(a[:, None, :] - b[None, :, :]).transpose(2, 0, 1))
-            i, j = np.unravel_index(int(np.argmin(gap)), gap.shape)
-            return int(fwd[i] if self.rng.random() < 0.5 else back[j])
-        kept, _world, V, best = state
-        if best and self.rng.random() < self.p["best_policy_probability"]:
-            return int(self.rng.choice(best))
-        xy = self.poses[kept, :2]
-        d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
-        region = d <= self.p["connection_radius"]
-        counts = region.sum(axis=1)
-        mean = (region * V[None, :]).sum(axis=1) / counts
-        var = (region * (V[None, :] - mean[:, None]) ** 2).sum(axis=1) / counts
-        hot = [kept[i] for i in np.flatnonzero(var > self.p["exploration_threshold"])]
-        hot = [v for v in hot if v != self.goal]
-        return int(self.rng.choice(hot if hot else live))
-
-    def n_edges(self) -> int:
-        return sum(len(v) for v in self.selected().values())
 
 
 def build_navigation_graph(
@@ -825,15 +235,19 @@ def build_navigation_graph(
                 f"{weights.shape}"
             )
     params = {
-        "connection_radius": _positive("connection_radius", connection_radius),
-        "min_separation": _positive("min_separation", min_separation),
-        "exploration_threshold": _positive("exploration_threshold", exploration_threshold),
-        "best_policy_probability": _probability(
+        "connection_radius": check_real(
+            "connection_radius", connection_radius, lower=0, strict=True
+        ),
+        "min_separation": check_real("min_separation", min_separation, lower=0, strict=True),
+        "exploration_threshold": check_real(
+            "exploration_threshold", exploration_threshold, lower=0, strict=True
+        ),
+        "best_policy_probability": check_probability(
             "best_policy_probability", best_policy_probability
         ),
         "max_out_degree": check_int("max_out_degree", max_out_degree, lower=1),
         "duration_range": _duration_range(duration_range, controller),
-        "min_success": _probability("min_success", min_success, open_low=True),
+        "min_success": check_probability("min_success", min_success, open_low=True),
         "heading": heading,
         "weights": weights,
         "time_feature": time_feature,
@@ -844,12 +258,12 @@ def build_navigation_graph(
     samples_per_round = check_int("samples_per_round", samples_per_round, lower=1)
     max_rounds = check_int("max_rounds", max_rounds, lower=0)
     max_edges = check_int("max_edges", max_edges, lower=1)
-    demo_spacing = _positive("demo_spacing", demo_spacing)
+    demo_spacing = check_real("demo_spacing", demo_spacing, lower=0, strict=True)
     if n_initial is None:
         n_initial = 0 if demonstrations is not None else 30
     n_initial = check_int("n_initial", n_initial, lower=0)
 
-    b = _Builder(scene, controller, params=params, rng=gen)
+    b = GraphSampler(scene, controller, params=params, rng=gen)
     # 1. initial vertices
     if demonstrations is not None:
         for i, poses in enumerate(_demonstration_poses(demonstrations, demo_spacing)):
@@ -918,7 +332,9 @@ def build_navigation_graph(
     return _result(b, kept, scene=scene, controller=controller, time_feature=time_feature)
 
 
-def _result(b: _Builder, kept: list[int], *, scene, controller, time_feature) -> NavigationGraph:
+def _result(
+    b: GraphSampler, kept: list[int], *, scene, controller, time_feature
+) -> NavigationGraph:
     index = {v: i for i, v in enumerate(kept)}
     out = b.selected()
     G = nx.DiGraph()

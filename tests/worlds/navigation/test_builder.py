@@ -15,6 +15,7 @@ from matplotlib.axes import Axes  # noqa: E402
 
 from pm_birl.errors import DemonstrationError, ParameterError, WorldError  # noqa: E402
 from pm_birl.planning import as_mdp, optimal_policy, policy_evaluation  # noqa: E402
+from pm_birl.planning.rollout import simulate  # noqa: E402
 from pm_birl.testing import DiskScene  # noqa: E402
 from pm_birl.worlds.navigation.builder import (  # noqa: E402
     NavigationGraph,
@@ -257,3 +258,22 @@ def test_presets_default_build_is_small_and_fast(preset):
     verts, _ = nav.vertex_path(optimal_policy(nav, w))
     assert verts[-1] == nav.goal_vertex
     assert build < 120.0
+
+
+def test_rollout_is_the_one_rollout_loop(nav):
+    # the same seed and policy give the same episode as planning.rollout.simulate
+    pi = optimal_policy(nav, [0.0, -1.0])
+    onehot = np.zeros((1, nav.n_states, nav.n_actions))
+    live = np.flatnonzero(~nav.mdp.terminal)
+    onehot[0, live, pi[live]] = 1.0
+    run = simulate(
+        nav.mdp.arrays,
+        onehot,
+        np.array([nav.start_vertex]),
+        n_trajectories=1,
+        horizon=1000,
+        rng=np.random.default_rng(11),
+    )
+    states, actions = nav.rollout(pi, rng=11)
+    np.testing.assert_array_equal(states, np.append(run.states, run.last_states))
+    np.testing.assert_array_equal(actions, run.actions)
