@@ -19,7 +19,7 @@ import arviz_stats as azs
 import numpy as np
 import xarray as xr
 
-from pm_birl._validation import check_positive
+from pm_birl._validation import check_positive, check_real
 from pm_birl.errors import ParameterError
 
 __all__ = ["Diagnosis", "diagnose", "TAIL_PROB"]
@@ -227,18 +227,6 @@ def _extreme(
     return (best, where) if where is not None else (math.nan, None)
 
 
-def _check_ess_min(value) -> float:
-    if isinstance(value, bool):
-        raise ParameterError(f"`ess_min` must be a number >= 0, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"`ess_min` must be a number >= 0, got {value!r}") from exc
-    if not (math.isfinite(v) and v >= 0):
-        raise ParameterError(f"`ess_min` must be a finite number >= 0, got {value!r}")
-    return v
-
-
 def _posterior(idata, var_names) -> tuple[xr.Dataset, tuple[str, ...]]:
     if not isinstance(idata, xr.DataTree):
         raise ParameterError(
@@ -344,7 +332,7 @@ def diagnose(
     degenerate cases are silenced.
     """
     rhat_thr = check_positive("rhat_max", rhat_max)
-    ess_thr = _check_ess_min(ess_min)
+    ess_thr = check_real("ess_min", ess_min, lower=0.0)
     post, names = _posterior(idata, var_names)
 
     with warnings.catch_warnings():
