@@ -1,7 +1,9 @@
 """Ways to fit a pm_birl model besides a plain ``pm.sample``, behind one entry point.
 
 * :func:`~pm_birl.fitting.fit.fit`: NUTS, PolicyWalk, MAP, ADVI or AVRIL, always a
-  :class:`~pm_birl.fitting.fit.FitResult` (a DataTree and the diagnosis);
+  :class:`~pm_birl.fitting.result.FitResult` (a DataTree and the diagnosis); it dispatches
+  to the method bodies in :mod:`~pm_birl.fitting.mcmc`, :mod:`~pm_birl.fitting.map`,
+  :mod:`~pm_birl.fitting.advi` and :mod:`~pm_birl.fitting.avril`;
 * :class:`~pm_birl.fitting.policy_walk.PolicyWalk`: the grid-walk step method of
   Ramachandran & Amir (2007), its inner loop compiled;
 * :func:`~pm_birl.fitting.avril.avril`: planner-free variational BIRL (Chan & van der

@@ -1,5 +1,9 @@
 """One entry point for fitting a pm_birl model: NUTS, PolicyWalk, MAP, ADVI or AVRIL.
 
+This module only checks the common arguments and dispatches: each method's body lives in its
+own module (:mod:`~pm_birl.fitting.mcmc`, :mod:`~pm_birl.fitting.map`,
+:mod:`~pm_birl.fitting.advi`, :mod:`~pm_birl.fitting.avril`).
+
 :func:`fit` always returns a :class:`FitResult` whose ``idata`` has a ``posterior`` group
 with ``w`` (dims ``chain, draw, feature``), so that :mod:`pm_birl.metrics` and
 :mod:`pm_birl.plotting` take the result of every method alike. ``docs/fitting.md`` says what
@@ -8,19 +12,20 @@ each method returns and how to choose.
 
 from __future__ import annotations
 
-import inspect
 import logging
 import time
 
-import numpy as np
 import pymc as pm
 import xarray as xr
 
 from pm_birl.diagnostics import diagnose
 from pm_birl.errors import ParameterError
+from pm_birl.fitting.advi import ADVI_DRAWS, ADVI_N, fit_advi
+from pm_birl.fitting.map import fit_map
+from pm_birl.fitting.mcmc import fit_nuts, fit_policy_walk
 from pm_birl.fitting.result import FitResult
 
-__all__ = ["METHODS", "FitResult", "fit"]
+__all__ = ["ADVI_DRAWS", "ADVI_N", "METHODS", "FitResult", "fit"]
 
 logger = logging.getLogger(__name__)
 
@@ -29,33 +34,11 @@ METHODS = ("nuts", "policy_walk", "map", "advi", "avril")
 #: Methods whose draws form Markov chains, so that :func:`pm_birl.diagnose` applies.
 MCMC_METHODS = ("nuts", "policy_walk")
 
-#: Default number of ADVI iterations and of draws from the fitted approximation.
-ADVI_N = 20_000
-ADVI_DRAWS = 1000
-
 
 def _check_method(method) -> str:
     if not isinstance(method, str) or method not in METHODS:
         raise ParameterError(f"`method` must be one of {METHODS}, got {method!r}")
     return method
-
-
-def _free_names(model: pm.Model) -> list[str]:
-    return [rv.name for rv in model.free_RVs]
-
-
-def _seeds(random_seed, n: int) -> list:
-    """``n`` independent integer seeds from ``random_seed`` (all None when it is None)."""
-    if random_seed is None:
-        return [None] * n
-    if isinstance(random_seed, bool) or not isinstance(random_seed, int | np.integer):
-        raise ParameterError(
-            f"`random_seed` must be None or an int >= 0 for this method, got {random_seed!r}"
-        )
-    if random_seed < 0:
-        raise ParameterError(f"`random_seed` must be an int >= 0, got {random_seed!r}")
-    states = np.random.SeedSequence(int(random_seed)).spawn(n)
-    return [int(s.generate_state(1)[0]) for s in states]
 
 
 def _mark(idata: xr.DataTree, method: str, *, point: bool) -> xr.DataTree:
@@ -65,133 +48,19 @@ def _mark(idata: xr.DataTree, method: str, *, point: bool) -> xr.DataTree:
     return idata
 
 
-def _log_likelihood(idata: xr.DataTree, model: pm.Model) -> xr.DataTree:
-    return pm.compute_log_likelihood(idata, model=model, progressbar=False)
-
-
-# --- the methods ------------------------------------------------------------------------
-def _fit_nuts(model, random_seed, progressbar, kwargs):
-    kwargs.setdefault("nuts_sampler", "nutpie")
-    kwargs.setdefault("compute_convergence_checks", False)
-    return pm.sample(model=model, random_seed=random_seed, progressbar=progressbar, **kwargs)
-
-
-def _fit_policy_walk(model, random_seed, progressbar, kwargs):
-    from pm_birl.fitting.policy_walk import PolicyWalk
-
-    params = inspect.signature(PolicyWalk).parameters
-    step_kwargs = {k: kwargs.pop(k) for k in list(kwargs) if k in params and k != "model"}
-    kwargs.setdefault("compute_convergence_checks", False)
-    with model:
-        step = PolicyWalk(model=model, **step_kwargs)
-        return pm.sample(step=step, random_seed=random_seed, progressbar=progressbar, **kwargs)
-
-
-def _finite_start(model: pm.Model) -> bool:
-    """Whether the log posterior and its gradient are finite at the model's initial point."""
-    logp = model.compile_logp(jacobian=True)
-    dlogp = model.compile_dlogp(jacobian=True)
-    point = model.initial_point()
-    return bool(np.isfinite(logp(point)) and np.all(np.isfinite(dlogp(point))))
-
-
-def _fit_map(model, random_seed, progressbar, kwargs):
-    if "jitter" not in kwargs and "start" not in kwargs:
-        # PyMC 6.4 warns unless the choice is explicit. Start at the initial point, unless
-        # the posterior or its gradient is not finite there (the unit gauge of the
-        # preference model at w_raw = 0, where w is undefined): then at a point jittered
-        # with random_seed.
-        kwargs["jitter"] = not _finite_start(model)
-        if kwargs["jitter"]:
-            logger.info("the log posterior is not finite at the initial point: jittering it")
-    idata = pm.find_MAP(
-        model=model,
-        random_seed=random_seed,
-        progressbar=progressbar,
-        return_inferencedata=True,
-        **kwargs,
-    )
-    if "optimizer_result" in idata.children:
-        res = idata["optimizer_result"]
-        if "success" in res.data_vars and not bool(res["success"].values):
-            logger.warning(
-                "find_MAP's optimiser did not report success: %s",
-                str(res["message"].values) if "message" in res.data_vars else "(no message)",
-            )
-    return idata
-
-
-def _fit_advi(model, random_seed, progressbar, kwargs):
-    n_draws = kwargs.pop("n_draws", ADVI_DRAWS)
-    if isinstance(n_draws, bool) or not isinstance(n_draws, int | np.integer) or n_draws < 1:
-        raise ParameterError(f"`n_draws` must be an int >= 1, got {n_draws!r}")
-    n = kwargs.pop("n", ADVI_N)
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise ParameterError(f"`n` (ADVI iterations) must be an int >= 1, got {n!r}")
-    fit_seed, draw_seed = _seeds(random_seed, 2)
-    approx = pm.fit(
-        n=int(n),
-        method="advi",
-        model=model,
-        random_seed=fit_seed,
-        progressbar=progressbar,
-        **kwargs,
-    )
-    idata = approx.sample(int(n_draws), random_seed=draw_seed)
-    hist = np.asarray(approx.hist, dtype=np.float64)
-    idata["optimization"] = xr.DataTree(
-        xr.Dataset(
-            {"loss": ("step", hist)},
-            coords={"step": np.arange(hist.shape[0])},
-            attrs={"loss": "negative ELBO (Monte Carlo estimate per step)"},
-        )
-    )
-    return idata
-
-
 def _fit_avril(model, random_seed, progressbar, kwargs):
-    from pm_birl.data.demonstrations import Demonstrations
-    from pm_birl.fitting.avril import avril
-    from pm_birl.likelihoods.spec import model_spec
+    from pm_birl.fitting.avril.fit import fit_model  # AVRIL's PyTensor loss, on first use
 
-    spec = model_spec(model, likelihood="boltzmann")
-    for name in ("beta", "prior_scale", "feature_coords"):
-        if name in kwargs:
-            raise ParameterError(
-                f"`{name}` comes from the model with method='avril' (got {name}="
-                f"{kwargs[name]!r}); build the model with the value you want"
-            )
-    if spec.beta is None:
-        raise ParameterError(
-            "method='avril' needs a fixed rationality: the model has a prior on `beta`; "
-            "build it with boltzmann_model(..., beta=<number>)"
-        )
-    if spec.prior != "normal":
-        raise ParameterError(
-            f"method='avril' fits a Gaussian q(w) against a N(0, prior_scale^2) prior; the "
-            f"model's prior is {spec.prior!r}, expected 'normal'"
-        )
-    demos = Demonstrations(
-        spec.data["demo_state"], spec.data["demo_action"], spec.data["demo_trajectory"]
-    )
-    result = avril(
-        spec.world,
-        demos,
-        beta=spec.beta,
-        prior_scale=spec.prior_scale,
-        random_seed=random_seed,
-        progressbar=progressbar,
-        feature_coords=list(model.coords["feature"]),
-        **kwargs,
-    )
-    return result.idata
+    return fit_model(model, random_seed, progressbar, kwargs)
 
 
+#: Method -> ``body(model, random_seed, progressbar, kwargs) -> DataTree``; ``kwargs`` is a
+#: private copy the body may consume.
 _DISPATCH = {
-    "nuts": _fit_nuts,
-    "policy_walk": _fit_policy_walk,
-    "map": _fit_map,
-    "advi": _fit_advi,
+    "nuts": fit_nuts,
+    "policy_walk": fit_policy_walk,
+    "map": fit_map,
+    "advi": fit_advi,
     "avril": _fit_avril,
 }
 
@@ -268,10 +137,10 @@ def fit(
     idata = _DISPATCH[method](model, random_seed, progressbar, dict(kwargs))
     idata = _mark(idata, method, point=method == "map")
     if log_likelihood:
-        idata = _log_likelihood(idata, model)
+        idata = pm.compute_log_likelihood(idata, model=model, progressbar=False)
     diagnosis = None
     if method in MCMC_METHODS:
-        names = [n for n in _free_names(model) if n in idata["posterior"].data_vars]
+        names = [rv.name for rv in model.free_RVs if rv.name in idata["posterior"].data_vars]
         diagnosis = diagnose(idata, var_names=names)
     seconds = time.perf_counter() - start
     idata["posterior"].attrs["fit_seconds"] = seconds

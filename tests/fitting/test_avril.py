@@ -10,7 +10,7 @@ from pytensor.gradient import verify_grad
 import pm_birl
 from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError, ParameterError, WorldError
-from pm_birl.fitting.avril.fit import avril, avril_loss, loss_data, td_terms
+from pm_birl.fitting.avril import avril, avril_loss, loss_data, td_terms
 from pm_birl.mdp import CompiledMDP
 from pm_birl.metrics import normalized_evd
 
