@@ -1,9 +1,12 @@
 """The continuous navigation world of Okal & Arras (ICRA 2016): scenes, crowds, features.
 
 * :mod:`~pm_birl.worlds.navigation.scene`: :class:`Scene` (area, start, goal, obstacles,
-  people, relations, flows), :class:`People`, :class:`Flow`, :class:`Circle`,
-  :class:`Rectangle`;
-* :mod:`~pm_birl.worlds.navigation.features`: the social and flow features along a path;
+  people, relations, flows);
+* :mod:`~pm_birl.worlds.navigation.geometry`: its parts, :class:`Circle` and
+  :class:`Rectangle` obstacles, :class:`People` and :class:`Flow`;
+* :mod:`~pm_birl.worlds.navigation.features`: the social and flow features along a path
+  (names, units, parameters, formulas), with their numba kernels in
+  :mod:`~pm_birl.worlds.navigation.feature_kernels`;
 * :mod:`~pm_birl.worlds.navigation.crowd`: a Helbing social-force model for moving scenes;
 * :mod:`~pm_birl.worlds.navigation.presets`: :func:`lobby`, :func:`corridor`,
   :func:`airport`, :func:`street` (people walking toward the goal, for slipstreaming) and
@@ -30,6 +33,7 @@ from pm_birl.worlds.navigation.features import (
     FEATURE_UNITS,
     FeatureParameters,
 )
+from pm_birl.worlds.navigation.geometry import Circle, Flow, People, Rectangle
 from pm_birl.worlds.navigation.graph import NavigationGraph
 from pm_birl.worlds.navigation.plotting import plot_scene
 from pm_birl.worlds.navigation.presets import (
@@ -40,7 +44,7 @@ from pm_birl.worlds.navigation.presets import (
     reference_weights,
     street,
 )
-from pm_birl.worlds.navigation.scene import Circle, Flow, People, Rectangle, Scene
+from pm_birl.worlds.navigation.scene import Scene
 
 __all__ = [
     "ALL_FEATURE_NAMES",

@@ -57,12 +57,11 @@ from __future__ import annotations
 
 import logging
 import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
-from pm_birl._validation import as_finite_float_array
+from pm_birl._validation import as_finite_float_array, check_int, check_real
 from pm_birl.errors import ParameterError
 
 __all__ = ["POSQController", "Rollouts", "EdgeEvaluation", "wrap_angle"]
@@ -77,24 +76,6 @@ _BATCH = 8192
 def wrap_angle(angle):
     """Map angles (radians, any shape) to ``[-pi, pi)``."""
     return np.mod(np.asarray(angle, dtype=np.float64) + np.pi, 2.0 * np.pi) - np.pi
-
-
-def _positive(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ParameterError(f"`{name}` must be a finite number > 0, got {value!r}")
-    v = float(value)
-    if not (math.isfinite(v) and v > 0):
-        raise ParameterError(f"`{name}` must be a finite number > 0, got {value!r}")
-    return v
-
-
-def _non_negative(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ParameterError(f"`{name}` must be a finite number >= 0, got {value!r}")
-    v = float(value)
-    if not (math.isfinite(v) and v >= 0):
-        raise ParameterError(f"`{name}` must be a finite number >= 0, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -206,9 +187,9 @@ class POSQController:
             "k_rho", "k_alpha", "k_phi", "v_max", "omega_max", "dt",
             "position_tolerance", "heading_tolerance", "max_duration",
         ):  # fmt: skip
-            set_(self, name, _positive(name, getattr(self, name)))
+            set_(self, name, check_real(name, getattr(self, name), lower=0, strict=True))
         for name in ("noise_v", "noise_omega"):
-            set_(self, name, _non_negative(name, getattr(self, name)))
+            set_(self, name, check_real(name, getattr(self, name), lower=0))
         if self.k_alpha <= self.k_rho:
             raise ParameterError(
                 f"`k_alpha` = {self.k_alpha!r} must exceed `k_rho` = {self.k_rho!r} for the "
@@ -222,10 +203,7 @@ class POSQController:
             raise ParameterError(
                 f"`max_duration` = {self.max_duration!r} s must be at least `dt` = {self.dt!r} s"
             )
-        n = self.n_rollouts
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
-            raise ParameterError(f"`n_rollouts` must be an int >= 1, got {n!r}")
-        set_(self, "n_rollouts", int(n))
+        set_(self, "n_rollouts", check_int("n_rollouts", self.n_rollouts, lower=1))
 
     @property
     def n_steps(self) -> int:
@@ -309,13 +287,7 @@ class POSQController:
             For poses that are not finite arrays of shape ``(B, 3)`` with the same ``B``,
             non-positive tolerances, or ``noisy=True`` without ``rng``.
         """
-        starts = _poses("starts", starts)
-        targets = _poses("targets", targets)
-        if starts.shape != targets.shape:
-            raise ParameterError(
-                f"`starts` and `targets` must have the same shape (B, 3), got {starts.shape} "
-                f"and {targets.shape}"
-            )
+        starts, targets = _pose_pairs(starts, targets)
         B = starts.shape[0]
         pos_tol = self._check_tolerance("position_tolerance", position_tolerance, B, np.inf)
         head_tol = self._check_tolerance("heading_tolerance", heading_tolerance, B, math.pi)
@@ -415,13 +387,7 @@ class POSQController:
         -------
         EdgeEvaluation
         """
-        starts = _poses("starts", starts)
-        targets = _poses("targets", targets)
-        if starts.shape != targets.shape:
-            raise ParameterError(
-                f"`starts` and `targets` must have the same shape (E, 3), got {starts.shape} "
-                f"and {targets.shape}"
-            )
+        starts, targets = _pose_pairs(starts, targets)
         if rng is None:
             raise ParameterError("`rng` must be a Generator or an int seed, got None")
         gen = np.random.default_rng(rng)
@@ -483,3 +449,14 @@ def _poses(name: str, value) -> np.ndarray:
             f"shape {arr.shape}"
         )
     return arr
+
+
+def _pose_pairs(starts, targets) -> tuple[np.ndarray, np.ndarray]:
+    """``starts`` and ``targets`` as pose arrays of one shape ``(B, 3)``."""
+    starts, targets = _poses("starts", starts), _poses("targets", targets)
+    if starts.shape != targets.shape:
+        raise ParameterError(
+            f"`starts` and `targets` must have the same shape (B, 3), got {starts.shape} "
+            f"and {targets.shape}"
+        )
+    return starts, targets

@@ -33,14 +33,21 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
-from pm_birl._validation import check_positive
+from pm_birl._validation import check_int, check_positive, check_probability
 from pm_birl.errors import WorldError
 
-__all__ = ["SocialForceModel", "social_force_step", "crowd_trajectory", "simulate_crowd"]
+__all__ = [
+    "SocialForceModel",
+    "social_force_step",
+    "crowd_trajectory",
+    "simulate_crowd",
+    "exempt_pairs",
+    "headings_of",
+]
 
 
 class _Obstacle(Protocol):
@@ -107,10 +114,9 @@ class SocialForceModel:
             object.__setattr__(
                 self, name, check_positive(name, getattr(self, name), error=WorldError)
             )
-        lam = self.anisotropy
-        if isinstance(lam, bool) or not isinstance(lam, int | float) or not (0.0 <= lam <= 1.0):
-            raise WorldError(f"`anisotropy` must be a number in [0, 1], got {lam!r}")
-        object.__setattr__(self, "anisotropy", float(lam))
+        object.__setattr__(
+            self, "anisotropy", check_probability("anisotropy", self.anisotropy, error=WorldError)
+        )
 
 
 def social_force_step(
@@ -222,8 +228,7 @@ def crowd_trajectory(
     """
     if not (math.isfinite(step) and step > 0):
         raise WorldError(f"`step` must be a finite number of seconds > 0, got {step!r}")
-    if isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 0:
-        raise WorldError(f"`n_steps` must be an integer >= 0, got {n_steps!r}")
+    n_steps = check_int("n_steps", n_steps, lower=0, error=WorldError)
     n_people = positions.shape[0]
     out_pos = np.empty((n_steps + 1, n_people, 2))
     out_vel = np.empty((n_steps + 1, n_people, 2))
@@ -261,18 +266,15 @@ def simulate_crowd(
     velocities: np.ndarray,
     desired: np.ndarray,
     *,
-    model: SocialForceModel,
-    obstacles: Sequence[_Obstacle],
-    exempt: np.ndarray,
     duration: float,
-    flow_members: Sequence[np.ndarray] = (),
-    flow_regions: np.ndarray | None = None,
-    flow_directions: np.ndarray | None = None,
+    model: SocialForceModel,
+    **kwargs: Any,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Run the model for ``duration`` seconds and return the final state.
 
-    The duration is split into ``ceil(duration / model.dt)`` equal steps; the other
-    arguments are those of :func:`crowd_trajectory`.
+    The duration is split into ``ceil(duration / model.dt)`` equal steps; ``kwargs`` are
+    the other keyword arguments of :func:`crowd_trajectory` (``obstacles``, ``exempt`` and
+    the flows).
 
     Returns
     -------
@@ -288,12 +290,50 @@ def simulate_crowd(
         velocities,
         desired,
         model=model,
-        obstacles=obstacles,
-        exempt=exempt,
         step=duration / n_steps,
         n_steps=n_steps,
-        flow_members=flow_members,
-        flow_regions=flow_regions,
-        flow_directions=flow_directions,
+        **kwargs,
     )
     return pos[-1], vel[-1]
+
+
+def exempt_pairs(n_people: int, relations: np.ndarray) -> np.ndarray:
+    """Pairs that do not repel each other: everyone with themselves and related people.
+
+    Parameters
+    ----------
+    n_people : int
+    relations : ndarray of int, shape (R, 2)
+        Pairs of related people.
+
+    Returns
+    -------
+    ndarray of bool, shape (P, P)
+        Symmetric, True on the diagonal.
+    """
+    exempt = np.eye(n_people, dtype=bool)
+    exempt[relations[:, 0], relations[:, 1]] = True
+    exempt[relations[:, 1], relations[:, 0]] = True
+    return exempt
+
+
+def headings_of(velocities: np.ndarray, initial: np.ndarray) -> np.ndarray:
+    """The direction each person walks at each instant, kept while they stand still.
+
+    Parameters
+    ----------
+    velocities : ndarray, shape (T, P, 2)
+    initial : ndarray, shape (P,)
+        Headings (rad) before the first instant.
+
+    Returns
+    -------
+    ndarray, shape (T, P)
+        ``atan2(v_y, v_x)`` where the speed exceeds 1e-6 m/s, else the previous heading.
+    """
+    heads = np.empty(velocities.shape[:2])
+    prev = initial
+    for k, v in enumerate(velocities):
+        prev = np.where(np.hypot(v[:, 0], v[:, 1]) > 1e-6, np.arctan2(v[:, 1], v[:, 0]), prev)
+        heads[k] = prev
+    return heads

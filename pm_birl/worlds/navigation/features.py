@@ -46,14 +46,14 @@ The features, in the order of :data:`FEATURE_NAMES` (formulas in ``docs/navigati
 
 from __future__ import annotations
 
-import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
-from pm_birl._validation import check_positive
-from pm_birl.errors import WorldError
+from pm_birl._validation import check_positive, check_real
+from pm_birl.errors import PMBirlError, WorldError
+from pm_birl.worlds.navigation.feature_kernels import rates_kernel, trapezoid
 
 __all__ = [
     "FEATURE_NAMES",
@@ -66,6 +66,7 @@ __all__ = [
     "flow_heading",
     "goal_distance",
     "slipstream_deficit",
+    "check_feature_names",
     "compute_rates",
     "compute_rates_numpy",
     "trapezoid",
@@ -154,10 +155,11 @@ class FeatureParameters:
             object.__setattr__(
                 self, name, check_positive(name, getattr(self, name), error=WorldError)
             )
-        k = self.speed_scaling
-        if isinstance(k, bool) or not isinstance(k, int | float) or not math.isfinite(k) or k < 0:
-            raise WorldError(f"`speed_scaling` must be a finite number >= 0 (s/m), got {k!r}")
-        object.__setattr__(self, "speed_scaling", float(k))
+        object.__setattr__(
+            self,
+            "speed_scaling",
+            check_real("speed_scaling", self.speed_scaling, lower=0, error=WorldError),
+        )
 
 
 def relation_disturbance(
@@ -342,146 +344,29 @@ def slipstream_deficit(
     return 1.0 - np.max(wake, axis=-1)
 
 
-@numba.njit(cache=True, nogil=True)
-def _rates_kernel(
-    poses, codes, goal, pos, head, speed, rel, regions, dirs, sf, ss, sr, k, rsig, drad, wd, wl, ww
-):  # pragma: no cover - compiled
-    n_b, n_t = poses.shape[0], poses.shape[1]
-    n_f = codes.shape[0]
-    n_p = pos.shape[1]
-    n_r = rel.shape[0]
-    n_fl = regions.shape[0]
-    per_instant = pos.shape[0] > 1
-    out = np.zeros((n_b, n_t, n_f))
-    inv_ss2 = 1.0 / (ss * ss)
-    inv_sr2 = 1.0 / (sr * sr)
-    inv_rsig2 = 1.0 / (2.0 * rsig * rsig)
-    drad2 = drad * drad
-    cos_h = np.cos(head)
-    sin_h = np.sin(head)
-    front = sf * (1.0 + k * speed)
-    inv_f2 = 1.0 / (front * front)
-    inv_wl2 = 1.0 / (wl * wl)
-    inv_ww2 = 1.0 / (ww * ww)
-    # how much each person walks toward the goal (0 standing or at the goal)
-    toward = np.zeros(head.shape)
-    for q0 in range(pos.shape[0]):
-        for i in range(n_p):
-            gx = goal[0] - pos[q0, i, 0]
-            gy = goal[1] - pos[q0, i, 1]
-            if speed[q0, i] > 0.0 and gx * gx + gy * gy > 1e-18:
-                toward[q0, i] = max(0.0, np.cos(head[q0, i] - np.arctan2(gy, gx)))
-    for t in range(n_t):
-        q = t if per_instant else 0
-        for b in range(n_b):
-            x = poses[b, t, 0]
-            y = poses[b, t, 1]
-            th = poses[b, t, 2]
-            for f in range(n_f):
-                c = codes[f]
-                val = 0.0
-                if c == 0:  # relation
-                    for r in range(n_r):
-                        ax = pos[q, rel[r, 0], 0]
-                        ay = pos[q, rel[r, 0], 1]
-                        ex = pos[q, rel[r, 1], 0] - ax
-                        ey = pos[q, rel[r, 1], 1] - ay
-                        l2 = ex * ex + ey * ey
-                        if l2 <= 1e-12:
-                            continue
-                        rx = x - ax
-                        ry = y - ay
-                        sp = (rx * ex + ry * ey) / l2
-                        if sp <= 0.0 or sp >= 1.0:
-                            continue
-                        cr = rx * ey - ry * ex
-                        v = 4.0 * sp * (1.0 - sp) * np.exp(-(cr * cr / l2) * inv_rsig2)
-                        if v > val:
-                            val = v
-                elif c == 1:  # social
-                    if n_p > 0:
-                        best = np.inf
-                        for i in range(n_p):
-                            dx = x - pos[q, i, 0]
-                            dy = y - pos[q, i, 1]
-                            ch = cos_h[q, i]
-                            sh = sin_h[q, i]
-                            u = dx * ch + dy * sh
-                            w = -dx * sh + dy * ch
-                            if u >= 0.0:
-                                qq = 0.5 * (u * u * inv_f2[q, i] + w * w * inv_ss2)
-                            else:
-                                qq = 0.5 * (u * u * inv_sr2 + w * w * inv_ss2)
-                            if qq < best:
-                                best = qq
-                        val = np.exp(-best)
-                elif c == 2:  # goal deviation
-                    dx = goal[0] - x
-                    dy = goal[1] - y
-                    if dx * dx + dy * dy > 1e-18:
-                        diff = th - np.arctan2(dy, dx)
-                        val = abs(np.arctan2(np.sin(diff), np.cos(diff)))
-                elif c == 3:  # density
-                    cnt = 0
-                    for i in range(n_p):
-                        dx = x - pos[q, i, 0]
-                        dy = y - pos[q, i, 1]
-                        if dx * dx + dy * dy <= drad2:
-                            cnt += 1
-                    val = float(cnt)
-                elif c == 4:  # flow heading
-                    ct = np.cos(th)
-                    st = np.sin(th)
-                    for g in range(n_fl):
-                        if (
-                            regions[g, 0] <= x <= regions[g, 2]
-                            and regions[g, 1] <= y <= regions[g, 3]
-                        ):
-                            val += 1.0 - (ct * dirs[g, 0] + st * dirs[g, 1])
-                elif c == 5:  # goal distance
-                    val = np.hypot(goal[0] - x, goal[1] - y)
-                elif c == 6:  # time
-                    val = 1.0
-                else:  # slipstream deficit
-                    best = 0.0
-                    for i in range(n_p):
-                        if toward[q, i] <= 0.0:
-                            continue
-                        dx = x - pos[q, i, 0]
-                        dy = y - pos[q, i, 1]
-                        ch = cos_h[q, i]
-                        sh = sin_h[q, i]
-                        u = dx * ch + dy * sh
-                        if u >= 0.0:
-                            continue
-                        same = np.cos(th - head[q, i])
-                        if same <= 0.0:
-                            continue
-                        w = -dx * sh + dy * ch
-                        ua = u + wd
-                        qq = 0.5 * (ua * ua * inv_wl2 + w * w * inv_ww2)
-                        v = toward[q, i] * same * np.exp(-qq)
-                        if v > best:
-                            best = v
-                    val = 1.0 - best
-                out[b, t, f] = val
-    return out
+def check_feature_names(names, *, error: type[PMBirlError] = WorldError) -> tuple[str, ...]:
+    """``names`` as a tuple of distinct names from :data:`ALL_FEATURE_NAMES`.
 
-
-@numba.njit(cache=True, nogil=True)
-def trapezoid(rates, dt):  # pragma: no cover - compiled
-    """``dt * (sum_t r_t - (r_0 + r_{T-1}) / 2)`` of ``rates`` (B, T, F) -> (B, F)."""
-    n_b, n_t, n_f = rates.shape
-    out = np.zeros((n_b, n_f))
-    if n_t < 2:
-        return out
-    for b in range(n_b):
-        for f in range(n_f):
-            acc = 0.5 * (rates[b, 0, f] + rates[b, n_t - 1, f])
-            for t in range(1, n_t - 1):
-                acc += rates[b, t, f]
-            out[b, f] = dt * acc
-    return out
+    Raises
+    ------
+    error
+        For a string or an empty sequence, an unknown name or a repeated one.
+    """
+    if isinstance(names, str) or not isinstance(names, Sequence) or len(names) == 0:
+        raise error(
+            f"`feature_names` must be a non-empty tuple of names from {ALL_FEATURE_NAMES}, "
+            f"got {names!r}"
+        )
+    names = tuple(names)
+    for nm in names:
+        if nm not in ALL_FEATURE_NAMES:
+            raise error(
+                f"`feature_names` holds unknown feature {nm!r}; expected names from "
+                f"{ALL_FEATURE_NAMES}"
+            )
+    if len(set(names)) != len(names):
+        raise error(f"`feature_names` must be distinct, got {names}")
+    return names
 
 
 def compute_rates(
@@ -496,6 +381,7 @@ def compute_rates(
     flow_regions: np.ndarray,
     flow_directions: np.ndarray,
     params: FeatureParameters,
+    reference: bool = False,
 ) -> np.ndarray:
     """Feature rates of robot poses against people that may move with time (numba).
 
@@ -516,15 +402,20 @@ def compute_rates(
     flow_regions : ndarray, shape (Fl, 4)
     flow_directions : ndarray, shape (Fl, 2)
     params : FeatureParameters
+    reference : bool, default False
+        Evaluate with the NumPy reference (:func:`compute_rates_numpy`) instead.
 
     Returns
     -------
     ndarray, shape (B, T, F)
         ``F = len(names)``, columns in the order of ``names``.
     """
+    if reference:
+        people = (positions, headings, speeds, relations, flow_regions, flow_directions)
+        return _rates_numpy(poses, names, goal, *people, params)
     codes = np.array([_CODES[n] for n in names], dtype=np.int64)
     f8 = np.float64
-    return _rates_kernel(
+    return rates_kernel(
         np.ascontiguousarray(poses, dtype=f8),
         codes,
         np.ascontiguousarray(goal, dtype=f8),
@@ -546,41 +437,27 @@ def compute_rates(
     )
 
 
-def compute_rates_numpy(
-    poses: np.ndarray,
-    *,
-    names: tuple[str, ...],
-    goal: np.ndarray,
-    positions: np.ndarray,
-    headings: np.ndarray,
-    speeds: np.ndarray,
-    relations: np.ndarray,
-    flow_regions: np.ndarray,
-    flow_directions: np.ndarray,
-    params: FeatureParameters,
-) -> np.ndarray:
+def compute_rates_numpy(poses: np.ndarray, **inputs) -> np.ndarray:
     """NumPy reference of :func:`compute_rates`: the same rates, one feature at a time.
 
-    Parameters
-    ----------
-    poses : ndarray, shape (..., T, 3)
-        Robot poses ``(x, y, theta)``; instant ``t`` sees the people of row ``t`` of
-        ``positions`` (or the single snapshot if it has one row).
-    names : tuple of str
-        Which features, in which order (a subset of :data:`ALL_FEATURE_NAMES`).
-    goal : ndarray, shape (2,)
-    positions : ndarray, shape (T, P, 2) or (1, P, 2)
-    headings, speeds : ndarray, shape (T, P) or (1, P)
-    relations : ndarray of int, shape (R, 2)
-    flow_regions : ndarray, shape (Fl, 4)
-    flow_directions : ndarray, shape (Fl, 2)
-    params : FeatureParameters
-
-    Returns
-    -------
-    ndarray, shape (..., T, F)
-        ``F = len(names)``, columns in the order of ``names``.
+    Takes the keyword arguments of :func:`compute_rates`; ``poses`` may have any leading
+    shape ``(..., T, 3)`` and the result is ``(..., T, F)``.
     """
+    return compute_rates(poses, **inputs, reference=True)
+
+
+def _rates_numpy(
+    poses,
+    names,
+    goal,
+    positions,
+    headings,
+    speeds,
+    relations,
+    flow_regions,
+    flow_directions,
+    params,
+):
     xy = poses[..., :2]
     theta = poses[..., 2]
     cols = []

@@ -26,9 +26,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from pm_birl._validation import check_int, check_real
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.worlds.navigation.crowd import SocialForceModel
-from pm_birl.worlds.navigation.features import ALL_FEATURE_NAMES, FEATURE_NAMES
+from pm_birl.worlds.navigation.features import FEATURE_NAMES, check_feature_names
 from pm_birl.worlds.navigation.scene import Circle, Flow, People, Rectangle, Scene, _as_rng
 
 __all__ = ["REFERENCE_COSTS", "reference_weights", "lobby", "corridor", "airport", "street"]
@@ -86,13 +87,7 @@ def weights_from_costs(
         If a name is not a feature (:data:`~pm_birl.worlds.navigation.features.ALL_FEATURE_NAMES`)
         or ``feature_names`` lacks a feature that ``behaviour`` weighs.
     """
-    names = tuple(feature_names)
-    for nm in names:
-        if nm not in ALL_FEATURE_NAMES:
-            raise ParameterError(
-                f"`feature_names` holds unknown feature {nm!r}; expected names from "
-                f"{ALL_FEATURE_NAMES}"
-            )
+    names = check_feature_names(feature_names, error=ParameterError)
     missing = [nm for nm, c in costs.items() if c != 0 and nm not in names]
     if missing:
         raise ParameterError(
@@ -124,12 +119,6 @@ def _place(
                 "people: ask for fewer"
             )
     return out
-
-
-def _count(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
-        raise ParameterError(f"`{name}` must be an integer >= 0, got {value!r}")
-    return int(value)
 
 
 def _pairs(rng, n_groups, box, ok, placed, *, what="group"):
@@ -203,8 +192,8 @@ def lobby(
         ``feature_names = ("relation", "social", "goal_deviation", "time")``.
     """
     gen = _as_rng(rng)
-    n_groups = _count("n_groups", n_groups)
-    n_singles = _count("n_singles", n_singles)
+    n_groups = check_int("n_groups", n_groups, lower=0)
+    n_singles = check_int("n_singles", n_singles, lower=0)
     area = (10.0, 10.0)
     start = np.array([1.0, 5.0, 0.0])
     goal = np.array([9.0, 5.0])
@@ -268,7 +257,7 @@ def corridor(
         ``feature_names = ("density", "flow_heading", "goal_distance", "time")``.
     """
     gen = _as_rng(rng)
-    n_people = _count("n_people", n_people)
+    n_people = check_int("n_people", n_people, lower=0)
     area = (10.0, 10.0)
     obstacles = (Rectangle(0.0, 0.0, 10.0, 2.5), Rectangle(0.0, 7.5, 10.0, 10.0))
     start = np.array([1.0, 6.5, 0.0])
@@ -325,9 +314,9 @@ def airport(
         All of ``FEATURE_NAMES``.
     """
     gen = _as_rng(rng)
-    n_groups = _count("n_groups", n_groups)
-    n_flow = _count("n_flow", n_flow)
-    n_singles = _count("n_singles", n_singles)
+    n_groups = check_int("n_groups", n_groups, lower=0)
+    n_flow = check_int("n_flow", n_flow, lower=0)
+    n_singles = check_int("n_singles", n_singles, lower=0)
     area = (10.0, 10.0)
     obstacles = (Circle([3.0, 5.0], 0.4), Circle([7.0, 5.0], 0.4))
     start = np.array([0.8, 2.5, 0.0])
@@ -420,19 +409,11 @@ def street(
         ``0 .. n_walkers - 1`` are the walkers.
     """
     gen = _as_rng(rng)
-    n_walkers = _count("n_walkers", n_walkers)
-    n_standing = _count("n_standing", n_standing)
+    n_walkers = check_int("n_walkers", n_walkers, lower=0)
+    n_standing = check_int("n_standing", n_standing, lower=0)
     if n_walkers > 3:
         raise ParameterError(f"`n_walkers` must be at most 3 (the lane's length), got {n_walkers}")
-    if (
-        isinstance(walker_speed, bool)
-        or not isinstance(walker_speed, int | float)
-        or not math.isfinite(walker_speed)
-        or walker_speed <= 0
-    ):
-        raise ParameterError(
-            f"`walker_speed` must be a finite number > 0 (m/s), got {walker_speed!r}"
-        )
+    walker_speed = check_real("walker_speed", walker_speed, lower=0, strict=True)
     area = (10.0, 10.0)
     start = np.array([1.0, 5.0, 0.0])
     goal = np.array([9.0, 5.0])

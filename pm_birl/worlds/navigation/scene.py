@@ -22,274 +22,35 @@ Conventions
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
-from collections.abc import Sequence
 from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 
-from pm_birl._validation import as_finite_float_array
+from pm_birl._validation import as_finite_float_array, check_int, check_real, is_int
 from pm_birl.errors import WorldError
-from pm_birl.worlds.navigation.crowd import SocialForceModel, crowd_trajectory
+from pm_birl.worlds.navigation.crowd import (
+    SocialForceModel,
+    crowd_trajectory,
+    exempt_pairs,
+    headings_of,
+)
 from pm_birl.worlds.navigation.features import (
-    ALL_FEATURE_NAMES,
     FEATURE_NAMES,
     FeatureParameters,
+    check_feature_names,
     compute_rates,
     trapezoid,
 )
+from pm_birl.worlds.navigation.geometry import Circle, Flow, People, Rectangle, readonly
 
 __all__ = ["Circle", "Rectangle", "People", "Flow", "Scene"]
 
 #: A person whose position jumps by more than this (m) between two crowd steps was moved
 #: back upstream by a flow; positions are not interpolated across such a jump.
 _JUMP = 1.0
-
-
-def _finite_number(name: str, value, *, lower: float | None = None, strict: bool = False):
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise WorldError(f"`{name}` must be a real number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise WorldError(f"`{name}` must be finite, got {value!r}")
-    if lower is not None and (v <= lower if strict else v < lower):
-        op = ">" if strict else ">="
-        raise WorldError(f"`{name}` must be {op} {lower}, got {value!r}")
-    return v
-
-
-def _readonly(arr: np.ndarray) -> np.ndarray:
-    arr = np.array(arr, copy=True)
-    arr.setflags(write=False)
-    return arr
-
-
-@dataclass(frozen=True, eq=False)
-class Circle:
-    """A circular obstacle (a pillar).
-
-    Parameters
-    ----------
-    center : array-like, shape (2,)
-        ``(x, y)`` in metres.
-    radius : float
-        Metres, > 0.
-    """
-
-    center: np.ndarray
-    radius: float
-
-    def __post_init__(self) -> None:
-        c = as_finite_float_array("center", self.center, ndim=1, error=WorldError)
-        if c.shape != (2,):
-            raise WorldError(f"`center` must have shape (2,) (x, y), got {c.shape}")
-        object.__setattr__(self, "center", _readonly(c))
-        object.__setattr__(
-            self, "radius", _finite_number("radius", self.radius, lower=0, strict=True)
-        )
-
-    def distance_and_normal(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Signed distance (m, negative inside) and outward unit normal.
-
-        Parameters
-        ----------
-        xy : ndarray, shape (N, 2)
-
-        Returns
-        -------
-        distance : ndarray, shape (N,)
-        normal : ndarray, shape (N, 2)
-        """
-        d = xy - self.center
-        r = np.sqrt(np.sum(d * d, axis=-1))
-        safe = np.where(r > 1e-12, r, 1.0)
-        normal = np.where((r > 1e-12)[:, None], d / safe[:, None], np.array([1.0, 0.0]))
-        return r - self.radius, normal
-
-    def distance(self, xy: np.ndarray) -> np.ndarray:
-        """Signed distance (m, negative inside), shape ``(N,)`` for ``xy`` of shape (N, 2)."""
-        d = xy - self.center
-        return np.sqrt(np.sum(d * d, axis=-1)) - self.radius
-
-
-@dataclass(frozen=True, eq=False)
-class Rectangle:
-    """An axis-aligned rectangle ``[x_min, x_max] x [y_min, y_max]`` (a wall, or a region).
-
-    Parameters
-    ----------
-    x_min, y_min, x_max, y_max : float
-        Metres, with ``x_min < x_max`` and ``y_min < y_max``.
-    """
-
-    x_min: float
-    y_min: float
-    x_max: float
-    y_max: float
-
-    def __post_init__(self) -> None:
-        for name in ("x_min", "y_min", "x_max", "y_max"):
-            object.__setattr__(self, name, _finite_number(name, getattr(self, name)))
-        if not (self.x_min < self.x_max and self.y_min < self.y_max):
-            raise WorldError(
-                "a Rectangle needs x_min < x_max and y_min < y_max, got "
-                f"x_min={self.x_min}, x_max={self.x_max}, y_min={self.y_min}, y_max={self.y_max}"
-            )
-
-    @property
-    def bounds(self) -> np.ndarray:
-        """``(x_min, y_min, x_max, y_max)``, shape (4,)."""
-        return np.array([self.x_min, self.y_min, self.x_max, self.y_max])
-
-    @property
-    def area(self) -> float:
-        """Area in square metres."""
-        return (self.x_max - self.x_min) * (self.y_max - self.y_min)
-
-    def contains(self, xy: np.ndarray) -> np.ndarray:
-        """Whether each point of ``xy`` (N, 2) lies in the closed rectangle, shape (N,)."""
-        x, y = xy[..., 0], xy[..., 1]
-        return (x >= self.x_min) & (x <= self.x_max) & (y >= self.y_min) & (y <= self.y_max)
-
-    def distance_and_normal(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Signed distance (m, negative inside) and outward unit normal, shapes (N,), (N, 2)."""
-        centre = np.array([0.5 * (self.x_min + self.x_max), 0.5 * (self.y_min + self.y_max)])
-        half = np.array([0.5 * (self.x_max - self.x_min), 0.5 * (self.y_max - self.y_min)])
-        rel = xy - centre
-        q = np.abs(rel) - half
-        outside = np.maximum(q, 0.0)
-        out_len = np.sqrt(np.sum(outside * outside, axis=-1))
-        inside = np.minimum(np.max(q, axis=-1), 0.0)
-        sign = np.where(rel >= 0, 1.0, -1.0)
-        out_normal = sign * outside / np.where(out_len > 1e-12, out_len, 1.0)[:, None]
-        axis = np.argmax(q, axis=-1)
-        in_normal = np.zeros_like(rel)
-        in_normal[np.arange(rel.shape[0]), axis] = sign[np.arange(rel.shape[0]), axis]
-        normal = np.where((out_len > 1e-12)[:, None], out_normal, in_normal)
-        return out_len + inside, normal
-
-    def distance(self, xy: np.ndarray) -> np.ndarray:
-        """Signed distance (m, negative inside), shape ``(N,)``."""
-        centre = np.array([0.5 * (self.x_min + self.x_max), 0.5 * (self.y_min + self.y_max)])
-        half = np.array([0.5 * (self.x_max - self.x_min), 0.5 * (self.y_max - self.y_min)])
-        q = np.abs(xy - centre) - half
-        outside = np.maximum(q, 0.0)
-        return np.sqrt(np.sum(outside * outside, axis=-1)) + np.minimum(np.max(q, axis=-1), 0.0)
-
-
-@dataclass(frozen=True, eq=False)
-class People:
-    """People in a scene: positions, headings and speeds.
-
-    Parameters
-    ----------
-    positions : array-like, shape (P, 2)
-        ``(x, y)`` of each person (m).
-    headings : array-like, shape (P,)
-        Direction each person faces (rad); they walk along it.
-    speeds : array-like, shape (P,)
-        Walking speed (m/s), >= 0; 0 for standing people.
-    desired_velocities : array-like, shape (P, 2), optional
-        What a crowd model steers each person toward (m/s); ``velocities`` by default.
-        Scenes moved by :meth:`Scene.at_time` keep the original ones, so that a standing
-        person who was pushed still wants to stand.
-    """
-
-    positions: np.ndarray
-    headings: np.ndarray
-    speeds: np.ndarray
-    desired_velocities: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        pos = as_finite_float_array("positions", self.positions, ndim=2, error=WorldError)
-        if pos.shape[1] != 2:
-            raise WorldError(f"`positions` must have shape (P, 2), got {pos.shape}")
-        n = pos.shape[0]
-        head = as_finite_float_array("headings", self.headings, ndim=1, error=WorldError)
-        speed = as_finite_float_array("speeds", self.speeds, ndim=1, error=WorldError)
-        for name, arr in (("headings", head), ("speeds", speed)):
-            if arr.shape != (n,):
-                raise WorldError(
-                    f"`{name}` must have shape (P,) = ({n},) to match `positions`, got {arr.shape}"
-                )
-        if (speed < 0).any():
-            i = int(np.flatnonzero(speed < 0)[0])
-            raise WorldError(f"`speeds` must be >= 0 (m/s), but speeds[{i}] = {speed[i]}")
-        object.__setattr__(self, "positions", _readonly(pos))
-        object.__setattr__(self, "headings", _readonly(head))
-        object.__setattr__(self, "speeds", _readonly(speed))
-        if self.desired_velocities is None:
-            desired = self.velocities
-        else:
-            desired = as_finite_float_array(
-                "desired_velocities", self.desired_velocities, ndim=2, error=WorldError
-            )
-            if desired.shape != (n, 2):
-                raise WorldError(
-                    f"`desired_velocities` must have shape (P, 2) = ({n}, 2), got {desired.shape}"
-                )
-        object.__setattr__(self, "desired_velocities", _readonly(desired))
-
-    @classmethod
-    def empty(cls) -> People:
-        """No people."""
-        return cls(np.zeros((0, 2)), np.zeros(0), np.zeros(0))
-
-    def __len__(self) -> int:
-        return int(self.positions.shape[0])
-
-    @property
-    def velocities(self) -> np.ndarray:
-        """``speeds * (cos heading, sin heading)``, shape (P, 2), m/s."""
-        return self.speeds[:, None] * np.stack([np.cos(self.headings), np.sin(self.headings)], 1)
-
-
-@dataclass(frozen=True, eq=False)
-class Flow:
-    """A stream of people walking one way through a region.
-
-    Parameters
-    ----------
-    region : Rectangle
-        Where the flow runs; the ``flow_heading`` feature is non-zero only inside it.
-    direction : array-like, shape (2,)
-        Unit vector of the walking direction (not normalised for you).
-    speed : float
-        Walking speed of the stream (m/s), >= 0.
-    members : array-like of int, shape (M,)
-        Indices into the scene's people of those who walk in the flow. A crowd model
-        steers them at ``speed * direction`` and moves those who leave the region
-        downstream back upstream.
-    """
-
-    region: Rectangle
-    direction: np.ndarray
-    speed: float
-    members: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.region, Rectangle):
-            raise WorldError(f"`region` must be a Rectangle, got {type(self.region).__name__}")
-        d = as_finite_float_array("direction", self.direction, ndim=1, error=WorldError)
-        if d.shape != (2,) or abs(float(np.hypot(d[0], d[1])) - 1.0) > 1e-6:
-            raise WorldError(f"`direction` must be a unit 2-vector, got {d.tolist()}")
-        object.__setattr__(self, "direction", _readonly(d))
-        object.__setattr__(self, "speed", _finite_number("speed", self.speed, lower=0.0))
-        m = np.asarray(self.members)
-        if m.ndim != 1 or (m.size and not np.issubdtype(m.dtype, np.integer)):
-            raise WorldError(f"`members` must be a 1-D array of int person indices, got {m!r:.80}")
-        object.__setattr__(self, "members", _readonly(m.astype(np.int64)))
-
-    @property
-    def density(self) -> float:
-        """Members per square metre of the region (at construction)."""
-        return len(self.members) / self.region.area
-
-    @property
-    def angle(self) -> float:
-        """Direction as an angle (rad)."""
-        return math.atan2(float(self.direction[1]), float(self.direction[0]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -356,12 +117,17 @@ class Scene:
         if len(area) != 2:
             raise WorldError(f"`area` must be (width, height) in metres, got {self.area!r}")
         area = tuple(
-            _finite_number(f"area[{i}]", a, lower=0.0, strict=True) for i, a in enumerate(area)
+            check_real(f"area[{i}]", a, lower=0.0, strict=True, error=WorldError)
+            for i, a in enumerate(area)
         )
         set_(self, "area", area)
         for name in ("goal_radius", "robot_radius"):
-            set_(self, name, _finite_number(name, getattr(self, name), lower=0.0, strict=True))
-        set_(self, "time", _finite_number("time", self.time, lower=0.0))
+            set_(
+                self,
+                name,
+                check_real(name, getattr(self, name), lower=0.0, strict=True, error=WorldError),
+            )
+        set_(self, "time", check_real("time", self.time, lower=0.0, error=WorldError))
         # obstacles
         obstacles = tuple(self.obstacles)
         for i, ob in enumerate(obstacles):
@@ -388,8 +154,8 @@ class Scene:
                     f"`{name}` = {xy.tolist()} is inside an obstacle or closer to one than "
                     f"robot_radius = {self.robot_radius} m (clearance {clear:.3g} m)"
                 )
-        set_(self, "start", _readonly(start))
-        set_(self, "goal", _readonly(goal))
+        set_(self, "start", readonly(start))
+        set_(self, "goal", readonly(goal))
         # people, relations, flows
         if not isinstance(self.people, People):
             raise WorldError(f"`people` must be a People, got {type(self.people).__name__}")
@@ -415,7 +181,7 @@ class Scene:
             raise WorldError(
                 f"`relations`[{r}] = {rel[r].tolist()} relates a person to themselves"
             )
-        set_(self, "relations", _readonly(rel.astype(np.int64)))
+        set_(self, "relations", readonly(rel.astype(np.int64)))
         flows = tuple(self.flows)
         for f, flow in enumerate(flows):
             if not isinstance(flow, Flow):
@@ -429,22 +195,7 @@ class Scene:
                 )
         set_(self, "flows", flows)
         # features
-        names = self.feature_names
-        if isinstance(names, str) or not isinstance(names, Sequence) or len(names) == 0:
-            raise WorldError(
-                f"`feature_names` must be a non-empty tuple of names from {ALL_FEATURE_NAMES}, "
-                f"got {names!r}"
-            )
-        names = tuple(names)
-        for nm in names:
-            if nm not in ALL_FEATURE_NAMES:
-                raise WorldError(
-                    f"`feature_names` holds unknown feature {nm!r}; expected names from "
-                    f"{ALL_FEATURE_NAMES}"
-                )
-        if len(set(names)) != len(names):
-            raise WorldError(f"`feature_names` must be distinct, got {names}")
-        set_(self, "feature_names", names)
+        set_(self, "feature_names", check_feature_names(self.feature_names, error=WorldError))
         if not isinstance(self.feature_params, FeatureParameters):
             raise WorldError(
                 "`feature_params` must be a FeatureParameters, got "
@@ -498,7 +249,7 @@ class Scene:
         pts = as_finite_float_array("xy", xy, ndim=2, error=WorldError)
         if pts.shape[1] != 2:
             raise WorldError(f"`xy` must have shape (N, 2), got {pts.shape}")
-        m = _finite_number("margin", margin)
+        m = check_real("margin", margin, error=WorldError)
         if self.robot_radius + m < 0:
             raise WorldError(
                 f"`margin` = {margin!r} makes the clearance robot_radius + margin negative"
@@ -525,8 +276,7 @@ class Scene:
             If 200 rounds of ``max(2 * missing, 16)`` candidates do not give ``n`` free
             points (the free space is a tiny fraction of the area).
         """
-        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
-            raise WorldError(f"`n` must be an integer >= 0, got {n!r}")
+        n = check_int("n", n, lower=0, error=WorldError)
         gen = _as_rng(rng)
         out = np.empty((0, 2))
         w, h = self.area
@@ -560,10 +310,6 @@ class Scene:
             have = grid[0].shape[0]
             if have < need + 1:
                 n_steps = need + 1 - have
-                n = len(self.people)
-                exempt = np.eye(n, dtype=bool)
-                exempt[self.relations[:, 0], self.relations[:, 1]] = True
-                exempt[self.relations[:, 1], self.relations[:, 0]] = True
                 desired = np.array(self.people.desired_velocities)
                 for fl in self.flows:
                     desired[fl.members] = fl.speed * fl.direction
@@ -573,20 +319,14 @@ class Scene:
                     desired,
                     model=self.crowd,
                     obstacles=self.obstacles,
-                    exempt=exempt,
+                    exempt=exempt_pairs(len(self.people), self.relations),
                     step=step,
                     n_steps=n_steps,
                     flow_members=[fl.members for fl in self.flows],
                     flow_regions=self._flow_regions,
                     flow_directions=self._flow_dirs,
                 )
-                heads = np.empty((n_steps, n))
-                prev = grid[2][-1]
-                for k in range(n_steps):
-                    v = vel[k + 1]
-                    sp = np.hypot(v[:, 0], v[:, 1])
-                    prev = np.where(sp > 1e-6, np.arctan2(v[:, 1], v[:, 0]), prev)
-                    heads[k] = prev
+                heads = headings_of(vel[1:], grid[2][-1])
                 grid = (
                     np.concatenate([grid[0], pos[1:]]),
                     np.concatenate([grid[1], vel[1:]]),
@@ -627,7 +367,7 @@ class Scene:
         -------
         Scene
         """
-        t = _finite_number("t", t, lower=0.0)
+        t = check_real("t", t, lower=0.0, error=WorldError)
         if not self.moving:
             return self
         if t < self.time:
@@ -639,21 +379,7 @@ class Scene:
             return self
         pos, head, speed = self._people_at(np.array([t - self.time]))
         people = People(pos[0], head[0], speed[0], self.people.desired_velocities)
-        return Scene(
-            self.area,
-            self.start,
-            self.goal,
-            goal_radius=self.goal_radius,
-            obstacles=self.obstacles,
-            people=people,
-            relations=self.relations,
-            flows=self.flows,
-            robot_radius=self.robot_radius,
-            feature_names=self.feature_names,
-            feature_params=self.feature_params,
-            crowd=self.crowd,
-            time=t,
-        )
+        return dataclasses.replace(self, people=people, time=t)
 
     # --------------------------------------------------------------- features
     def _rates(self, poses: np.ndarray, offsets: tuple[float, float, int] | None) -> np.ndarray:
@@ -749,8 +475,8 @@ class Scene:
             raise WorldError(
                 f"`paths` must hold at least one pose per path, got shape {arr.shape}"
             )
-        h = _finite_number("dt", dt, lower=0.0, strict=True)
-        start = self.time if t0 is None else _finite_number("t0", t0, lower=0.0)
+        h = check_real("dt", dt, lower=0.0, strict=True, error=WorldError)
+        start = self.time if t0 is None else check_real("t0", t0, lower=0.0, error=WorldError)
         if start < self.time:
             raise WorldError(f"`t0` = {t0} is before the scene's clock time = {self.time}")
         n_t = arr.shape[1]
@@ -773,6 +499,6 @@ def _check_poses(name: str, value, *, ndim: int) -> np.ndarray:
 def _as_rng(rng) -> np.random.Generator:
     if isinstance(rng, np.random.Generator):
         return rng
-    if isinstance(rng, int | np.integer) and not isinstance(rng, bool):
+    if is_int(rng):
         return np.random.default_rng(int(rng))
     raise WorldError(f"`rng` must be a numpy.random.Generator or an int seed, got {rng!r}")
