@@ -107,11 +107,11 @@ def compile_arrays(
         if valid_term:
             action_mask &= ~term[:, None]
     mdp = CompiledMDP(
-        indptr=indptr,
-        indices=indices,
-        probs=probs,
-        features=feats,
-        discount=discount,
+        indptr,
+        indices,
+        probs,
+        feats,
+        discount,
         action_mask=action_mask,
         terminal=terminal,
         feature_names=feature_names,
@@ -267,20 +267,24 @@ def compile_graph(
             )
 
     # vertex features
-    K: int | None = None
-    k_source = ""
-    vfeat: dict[int, np.ndarray] = {}
-    for i, (v, data) in enumerate(graph.nodes(data=True)):
-        if data.get("features") is not None:
-            f = _feature_vector(data["features"], f"vertex {v!r}")
-            if K is None:
-                K, k_source = f.shape[0], f"vertex {v!r}"
-            elif f.shape[0] != K:
-                raise WorldError(
-                    f"`features` of vertex {v!r} have length {f.shape[0]}, but those of "
-                    f"{k_source} have length {K}; every feature vector must have the same length"
-                )
-            vfeat[i] = f
+    first: list[tuple[int, str]] = []  # (K, where) of the first feature vector
+
+    def features_of(value, where: str) -> np.ndarray:
+        f = _feature_vector(value, where)
+        if not first:
+            first.append((f.shape[0], where))
+        elif f.shape[0] != first[0][0]:
+            raise WorldError(
+                f"`features` of {where} have length {f.shape[0]}, but those of {first[0][1]} "
+                f"have length {first[0][0]}; every feature vector must have the same length"
+            )
+        return f
+
+    vfeat = {
+        i: features_of(data["features"], f"vertex {v!r}")
+        for i, (v, data) in enumerate(graph.nodes(data=True))
+        if data.get("features") is not None
+    }
 
     # edges: (u, v, key, data) in out-edge order of each vertex
     edges = [e for u in vertices for e in _out_edges(graph, u, multi)]
@@ -364,22 +368,14 @@ def compile_graph(
                     f"vertex {u!r}; give the edge or the vertex a 1-D `features` array"
                 )
             continue
-        f = _feature_vector(f, f"edge {name}")
-        if K is None:
-            K, k_source = f.shape[0], f"edge {name}"
-        elif f.shape[0] != K:
-            raise WorldError(
-                f"`features` of edge {name} have length {f.shape[0]}, but those of {k_source} "
-                f"have length {K}; every feature vector must have the same length"
-            )
-        edge_feats.append((s, a, f))
-    if K is None:
+        edge_feats.append((s, a, features_of(f, f"edge {name}")))
+    if not first:
         raise WorldError(
             "no vertex or edge of `graph` has a `features` attribute; give each controller "
             "(edge) or its source vertex a 1-D `features` array"
         )
 
-    features = np.zeros((S, A, K))
+    features = np.zeros((S, A, first[0][0]))
     for i, f in vfeat.items():
         features[i] = f
     for s, a, f in edge_feats:

@@ -190,11 +190,11 @@ def crowd_trajectory(
     velocities: np.ndarray,
     desired: np.ndarray,
     *,
+    step: float,
+    n_steps: int,
     model: SocialForceModel,
     obstacles: Sequence[_Obstacle],
     exempt: np.ndarray,
-    step: float,
-    n_steps: int,
     flow_members: Sequence[np.ndarray] = (),
     flow_regions: np.ndarray | None = None,
     flow_directions: np.ndarray | None = None,
@@ -205,15 +205,12 @@ def crowd_trajectory(
     ----------
     positions, velocities, desired : ndarray, shape (P, 2)
         Initial positions (m), velocities and desired velocities (m/s).
-    model : SocialForceModel
-    obstacles : sequence of obstacles
-        Objects with ``distance_and_normal(xy) -> (d (P,), n (P, 2))``.
-    exempt : ndarray of bool, shape (P, P)
-        Pairs that do not repel each other.
     step : float
         Integration step (s), > 0.
     n_steps : int
         Number of steps, >= 0.
+    model, obstacles, exempt
+        As for :func:`social_force_step` (``exempt``: pairs that do not repel each other).
     flow_members : sequence of int arrays
         Indices of the people in each flow; they re-enter their flow region upstream.
     flow_regions : ndarray, shape (Fl, 4), optional

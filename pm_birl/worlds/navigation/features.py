@@ -200,6 +200,14 @@ def relation_disturbance(
     return np.max(between * np.exp(-d2 / (2.0 * sigma * sigma)), axis=-1)
 
 
+def _in_person_frames(xy, positions, headings) -> tuple[np.ndarray, np.ndarray]:
+    """Robot positions ``xy`` (..., T, 2) in each person's frame: ``u`` along their heading,
+    ``v`` to their left, each of shape (..., T, P)."""
+    d = xy[..., :, None, :] - positions  # (..., T, P, 2)
+    c, s = np.cos(headings), np.sin(headings)
+    return d[..., 0] * c + d[..., 1] * s, -d[..., 0] * s + d[..., 1] * c
+
+
 def social_disturbance(
     xy: np.ndarray,
     positions: np.ndarray,
@@ -229,10 +237,7 @@ def social_disturbance(
     out_shape = xy.shape[:-1]
     if positions.shape[1] == 0:
         return np.zeros(out_shape)
-    d = xy[..., :, None, :] - positions  # (..., T, P, 2)
-    c, s = np.cos(headings), np.sin(headings)
-    u = d[..., 0] * c + d[..., 1] * s
-    v = -d[..., 0] * s + d[..., 1] * c
+    u, v = _in_person_frames(xy, positions, headings)
     front = params.sigma_front * (1.0 + params.speed_scaling * speeds)
     sig_u = np.where(u >= 0.0, front, params.sigma_rear)
     q = 0.5 * ((u / sig_u) ** 2 + (v / params.sigma_side) ** 2)
@@ -306,14 +311,11 @@ def slipstream_deficit(
 
     Parameters
     ----------
-    xy : ndarray, shape (..., T, 2)
-        Robot positions (m).
-    theta : ndarray, shape (..., T)
-        Robot headings (rad).
-    positions : ndarray, shape (T, P, 2) or (1, P, 2)
-        People's positions.
-    headings, speeds : ndarray, shape (T, P) or (1, P)
-        People's headings (rad) and speeds (m/s); only people with speed > 0 have a wake.
+    xy, theta : ndarray, shapes (..., T, 2) and (..., T)
+        Robot positions (m) and headings (rad).
+    positions, headings, speeds : ndarray, shapes (T, P, 2), (T, P), (T, P) or with T = 1
+        People's positions (m), headings (rad) and speeds (m/s); only people with speed
+        > 0 have a wake.
     goal : ndarray, shape (2,)
         The robot's goal: a wake counts by how much its person walks toward it.
     params : FeatureParameters
@@ -326,10 +328,7 @@ def slipstream_deficit(
     """
     if positions.shape[1] == 0:
         return np.ones(xy.shape[:-1])
-    d = xy[..., :, None, :] - positions  # (..., T, P, 2)
-    c, s = np.cos(headings), np.sin(headings)
-    u = d[..., 0] * c + d[..., 1] * s
-    v = -d[..., 0] * s + d[..., 1] * c
+    u, v = _in_person_frames(xy, positions, headings)
     gx = goal[0] - positions[..., 0]
     gy = goal[1] - positions[..., 1]
     at_goal = gx * gx + gy * gy <= 1e-18

@@ -162,6 +162,29 @@ def _free_fn(area, obstacles, clearance):
     return free
 
 
+def _strollers(rng, n, box, *, ok, placed):
+    """``n`` single people in ``box``, standing or strolling: positions, headings, speeds."""
+    pos = _place(rng, n, box, ok=ok, placed=placed, min_sep=0.8, what="single person")
+    heads = list(rng.uniform(-math.pi, math.pi, size=n))
+    return pos, heads, list(rng.uniform(0.0, 0.8, size=n))
+
+
+def _scene(area, start, goal, people, *, names, moving, obstacles=(), relations=(), flows=()):
+    """The preset's Scene of ``people = (positions, headings, speeds)`` lists."""
+    pos, head, speeds = people
+    return Scene(
+        area,
+        start,
+        goal,
+        obstacles=obstacles,
+        people=People(np.array(pos).reshape(-1, 2), np.array(head), np.array(speeds)),
+        relations=np.array(relations, dtype=np.int64).reshape(-1, 2),
+        flows=flows,
+        feature_names=names,
+        crowd=SocialForceModel() if moving else None,
+    )
+
+
 def lobby(
     *,
     rng: np.random.Generator | int,
@@ -201,28 +224,10 @@ def lobby(
     ok = _clear_of(_free_fn(area, obstacles, 0.35), [start[:2], goal])
     placed: list[np.ndarray] = []
     pos, head, rel = _pairs(gen, n_groups, (2.5, 2.0, 7.5, 8.0), ok, placed)
-    speeds = [0.0] * len(pos)
-    singles = _place(
-        gen,
-        n_singles,
-        (0.0, 0.0, 10.0, 10.0),
-        ok=ok,
-        placed=placed,
-        min_sep=0.8,
-        what="single person",
-    )
-    pos += singles
-    head += list(gen.uniform(-math.pi, math.pi, size=n_singles))
-    speeds += list(gen.uniform(0.0, 0.8, size=n_singles))
-    return Scene(
-        area,
-        start,
-        goal,
-        obstacles=obstacles,
-        people=People(np.array(pos).reshape(-1, 2), np.array(head), np.array(speeds)),
-        relations=np.array(rel, dtype=np.int64).reshape(-1, 2),
-        feature_names=_SOCIAL,
-        crowd=SocialForceModel() if moving else None,
+    singles = _strollers(gen, n_singles, (0.0, 0.0, 10.0, 10.0), ok=ok, placed=placed)
+    people = (pos + singles[0], head + singles[1], [0.0] * len(pos) + singles[2])
+    return _scene(
+        area, start, goal, people, names=_SOCIAL, moving=moving, obstacles=obstacles, relations=rel
     )
 
 
@@ -268,17 +273,9 @@ def corridor(
         gen, n_people, (0.0, 2.5, 10.0, 5.0), ok=ok, placed=[], min_sep=0.8, what="flow member"
     )
     flow = Flow(lane, [1.0, 0.0], flow_speed, np.arange(n_people))
-    return Scene(
-        area,
-        start,
-        goal,
-        obstacles=obstacles,
-        people=People(
-            np.array(pos).reshape(-1, 2), np.zeros(n_people), np.full(n_people, flow.speed)
-        ),
-        flows=(flow,),
-        feature_names=_FLOW,
-        crowd=SocialForceModel() if moving else None,
+    people = (pos, [0.0] * n_people, [flow.speed] * n_people)
+    return _scene(
+        area, start, goal, people, names=_FLOW, moving=moving, obstacles=obstacles, flows=(flow,)
     )
 
 
@@ -339,34 +336,24 @@ def airport(
     pos += flow_pos
     head += [0.0] * n_flow
     speeds += [float(flow_speed)] * n_flow
-    singles = _place(
-        gen,
-        n_singles,
-        (0.0, 0.0, 10.0, 5.5),
-        ok=ok,
-        placed=placed,
-        min_sep=0.8,
-        what="single person",
-    )
-    pos += singles
-    head += list(gen.uniform(-math.pi, math.pi, size=n_singles))
-    speeds += list(gen.uniform(0.0, 0.8, size=n_singles))
+    singles = _strollers(gen, n_singles, (0.0, 0.0, 10.0, 5.5), ok=ok, placed=placed)
+    people = (pos + singles[0], head + singles[1], speeds + singles[2])
     flow = Flow(
         Rectangle(0.0, 6.0, 10.0, 8.5),
         [1.0, 0.0],
         flow_speed,
         np.arange(first_flow, first_flow + n_flow),
     )
-    return Scene(
+    return _scene(
         area,
         start,
         goal,
+        people,
+        names=FEATURE_NAMES,  # the paper's features, without slipstream
+        moving=moving,
         obstacles=obstacles,
-        people=People(np.array(pos).reshape(-1, 2), np.array(head), np.array(speeds)),
-        relations=np.array(rel, dtype=np.int64).reshape(-1, 2),
+        relations=rel,
         flows=(flow,),
-        feature_names=FEATURE_NAMES,  # the paper's features, without slipstream
-        crowd=SocialForceModel() if moving else None,
     )
 
 
@@ -435,11 +422,4 @@ def street(
     pos = walkers + standing
     head = [0.0] * n_walkers + list(gen.uniform(-math.pi, math.pi, size=n_standing))
     speeds = [float(walker_speed)] * n_walkers + [0.0] * n_standing
-    return Scene(
-        area,
-        start,
-        goal,
-        people=People(np.array(pos).reshape(-1, 2), np.array(head), np.array(speeds)),
-        feature_names=_STREET,
-        crowd=SocialForceModel() if moving else None,
-    )
+    return _scene(area, start, goal, (pos, head, speeds), names=_STREET, moving=moving)
