@@ -33,7 +33,6 @@ a bad card, reported as one line ``pm-birl: error: ...`` on stderr.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import sys
@@ -170,9 +169,9 @@ def _run(args: argparse.Namespace) -> int:
                 f"cannot write {str(path)!r}: directory {str(path.parent)!r} does not exist"
             )
     shown = ", ".join(
-        f"{f.name}={getattr(exp, f.name)!r}"
-        for f in dataclasses.fields(exp)
-        if getattr(exp, f.name) != f.default
+        f"{name}={value!r}"
+        for name, value in exp.settings().items()
+        if value != type(exp).model_fields[name].default
     )
     print(f"pm-birl {args.command}: {type(exp).__name__}({shown})", flush=True)
     if isinstance(exp, NavigationExperiment):

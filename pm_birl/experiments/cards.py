@@ -3,11 +3,12 @@
 A card fixes every setting of an experiment and where its picture goes; ``pm-birl fit
 CARD`` runs one. A card with ``[world] kind = "navigation"`` describes a
 :class:`~pm_birl.experiments.navigation.NavigationExperiment` (learning a navigation
-behaviour on a controller graph; its tables are those of
-:func:`~pm_birl.experiments.navigation.experiment_from_tables`, plus ``[output]
-png``). Every other card describes a :class:`~pm_birl.experiments.GridworldExperiment`;
-its tables and keys (every key is optional unless marked *required*; an absent key takes
-the :class:`~pm_birl.experiments.GridworldExperiment` default shown):
+behaviour on a controller graph; its tables are
+:data:`~pm_birl.experiments.navigation.CARD_TABLES`, read by
+:func:`~pm_birl.experiments.navigation.experiment_from_tables`, plus ``[output] png``).
+Every other card describes a :class:`~pm_birl.experiments.GridworldExperiment`; its
+tables and keys (every key is optional unless marked *required*; an absent key takes the
+:class:`~pm_birl.experiments.GridworldExperiment` default shown):
 
 ``[world]``
     ``kind`` (*required*, ``"gridworld"`` or ``"navigation"``), ``size`` (int >= 2, 8),
@@ -48,8 +49,11 @@ the :class:`~pm_birl.experiments.GridworldExperiment` default shown):
     ``png`` (string: path of the reward heatmap, relative to the current directory;
     absent: no picture).
 
-Integers must be written as integers (``size = 8``, not ``8.0``); a number may be
-written as an integer (``slip = 0``). Anything else -- an unknown table or key, a value
+The tables and keys are :data:`pm_birl.experiments.gridworld.CARD_TABLES`, each key
+validated by the field it sets (:mod:`pm_birl.experiments.schema`: a card is the same
+schema as the experiment, read from TOML tables). Integers must be written as integers
+(``size = 8``, not ``8.0``); a number may be written as an integer (``slip = 0``).
+Anything else -- an unknown table or key, a value
 of the wrong type or out of range, an unsupported ``kind`` or ``likelihood``, a file
 that is not TOML -- raises :class:`CardError`, whose message names the file, the
 ``table.key``, the value and what is allowed.
@@ -57,20 +61,19 @@ that is not TOML -- raises :class:`CardError`, whose message names the file, the
 
 from __future__ import annotations
 
-import json
-import math
-import numbers
 import os
-import re
 import tomllib
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
 from pm_birl.errors import CardError, ParameterError
-from pm_birl.experiments.gridworld import FIELDS, LIKELIHOODS, GridworldExperiment
-from pm_birl.experiments.navigation import NavigationExperiment, experiment_from_tables
+from pm_birl.experiments.gridworld import LIKELIHOODS, GridworldExperiment
+from pm_birl.experiments.navigation import NavigationExperiment
+from pm_birl.experiments.schema import not_allowed
 
 __all__ = [
     "CardError",
@@ -82,56 +85,13 @@ __all__ = [
     "dump_card",
 ]
 
-#: Supported ``world.kind`` values: ``"navigation"`` cards are read by
-#: :func:`pm_birl.experiments.navigation.experiment_from_tables` (see
-#: ``docs/behaviours.md`` and ``models/nav-*.toml``).
-WORLD_KINDS = ("gridworld", "navigation")
-
-
-#: The tables of a card; for each, its keys mapped to the experiment field they set
-#: (None: a key that selects the kind of world, likelihood or output).
-_TABLES: dict[str, dict[str, str | None]] = {
-    "world": {
-        "kind": None,
-        "size": "size",
-        "n_features": "n_features",
-        "slip": "slip",
-        "discount": "discount",
-        "seed": "seed",
-    },
-    "demonstrations": {
-        "coverage": "coverage",
-        "n_trajectories": "n_trajectories",
-        "horizon": "horizon",
-        "expert_beta": "expert_beta",
-        "rollout_betas": "rollout_betas",
-        "n_pairs": "n_pairs",
-    },
-    "model": {
-        "likelihood": "likelihood",
-        "beta": "beta",
-        "prior": "prior",
-        "prior_scale": "prior_scale",
-        "normalize": "normalize",
-    },
-    "fit": {"method": "method", "iterations": "iterations", "options": "fit_options"},
-    "truth": {"weights": "w_true"},
-    "sampler": {
-        "draws": "draws",
-        "tune": "tune",
-        "chains": "chains",
-        "cores": "cores",
-        "nuts_sampler": "nuts_sampler",
-        "mass_matrix": "mass_matrix",
-        "random_seed": "seed",
-    },
-    "output": {"png": None},
+#: Supported ``world.kind`` values, and the configuration each card kind describes (see
+#: ``docs/behaviours.md`` and ``models/nav-*.toml`` for the navigation cards).
+EXPERIMENTS: dict[str, type[GridworldExperiment] | type[NavigationExperiment]] = {
+    "gridworld": GridworldExperiment,
+    "navigation": NavigationExperiment,
 }
-_REQUIRED = {("world", "kind"): WORLD_KINDS, ("model", "likelihood"): LIKELIHOODS}
-#: Settings that :func:`dump_card` leaves out at their defaults (they belong to one
-#: likelihood or method).
-_QUIET = ("method", "fit_options", "rollout_betas", "n_pairs", "normalize", "iterations")
-_DEFAULTS = {f: GridworldExperiment.__dataclass_fields__[f].default for f in _QUIET}
+WORLD_KINDS = tuple(EXPERIMENTS)
 
 
 @dataclass(frozen=True)
@@ -154,70 +114,6 @@ class Card:
     png: Path | None = None
 
 
-def _tables_list() -> str:
-    return ", ".join(f"[{t}]" for t in _TABLES)
-
-
-def _type_name(value) -> str:
-    if isinstance(value, bool):
-        return "a boolean"
-    if isinstance(value, numbers.Integral):
-        return "an integer"
-    if isinstance(value, numbers.Real):
-        return "a float"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, list):
-        return "an array"
-    if isinstance(value, dict):
-        return "a table"
-    return type(value).__name__
-
-
-def _shown(value) -> str:
-    """``value`` as it is written in TOML, for messages."""
-    if isinstance(value, dict):
-        return "{...}"
-    try:
-        return _toml_value(value)
-    except TypeError:  # pragma: no cover - tomllib gives only TOML types
-        return repr(value)
-
-
-def _fail(src: str, table: str, key: str, value, expected: str) -> CardError:
-    return CardError(
-        f"{src}: {table}.{key} = {_shown(value)} ({_type_name(value)}) is not allowed: "
-        f"expected {expected}"
-    )
-
-
-def _expected(field: str) -> str:
-    """What a card may give for ``field``: an absent key stands for None (TOML has no null)."""
-    if field == "coverage":
-        return "a number in (0, 1]"
-    match = re.fullmatch(r"None (?:\((.*?)\) )?or (.*)", FIELDS[field].expected)
-    if match is None:
-        return FIELDS[field].expected
-    meaning, text = match.groups()
-    return f"{text} (or leave the key out{': ' + meaning if meaning else ''})"
-
-
-def _field_value(src: str, table: str, key: str, field: str, value):
-    if field == "w_true":
-        if not isinstance(value, list) or not value:
-            raise _fail(src, table, key, value, "a non-empty array of numbers, one per feature")
-        for i, x in enumerate(value):
-            if isinstance(x, bool) or not isinstance(x, numbers.Real) or not math.isfinite(x):
-                raise CardError(
-                    f"{src}: {table}.{key}[{i}] = {_shown(x)} ({_type_name(x)}) is not allowed: "
-                    "expected a finite number (every weight is a number)"
-                )
-    try:
-        return FIELDS[field](field, value)
-    except ParameterError:
-        raise _fail(src, table, key, value, _expected(field)) from None
-
-
 def _read_toml(path: Path) -> dict[str, Any]:
     src = str(path)
     try:
@@ -233,6 +129,33 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise CardError(f"{src}: not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:  # pragma: no cover - tomllib reports these itself
         raise CardError(f"{src}: not valid UTF-8 TOML: {exc}") from None
+
+
+def _kind(src: str, data: dict[str, Any]) -> str:
+    """``world.kind``, checked before the card's tables are."""
+    world = data.get("world", {})
+    if not isinstance(world, dict):
+        raise CardError(f"{src}: {not_allowed('world', world, 'the table [world]')}")
+    if "kind" not in world:
+        raise CardError(
+            f"{src}: world.kind is missing: a model card must give [world] kind, one of "
+            f"{list(WORLD_KINDS)}"
+        )
+    kind = world["kind"]
+    if not isinstance(kind, str) or kind not in EXPERIMENTS:
+        raise CardError(f"{src}: {not_allowed('world.kind', kind, f'one of {list(WORLD_KINDS)}')}")
+    return kind
+
+
+def _output_png(src: str, output) -> Path | None:
+    if not isinstance(output, dict) or "png" not in output:
+        return None  # a bad [output] table is reported by the experiment's tables
+    value = output["png"]
+    if not isinstance(value, str) or not value.strip():
+        raise CardError(
+            f"{src}: {not_allowed('output.png', value, 'a non-empty string (a file path)')}"
+        )
+    return Path(value)
 
 
 def read_card(path: str | PathLike[str]) -> Card:
@@ -257,119 +180,8 @@ def read_card(path: str | PathLike[str]) -> Card:
     path = Path(os.fspath(path))
     src = str(path)
     data = _read_toml(path)
-    world = data.get("world")
-    if isinstance(world, dict) and world.get("kind") == "navigation":
-        return _navigation_card(path, data)
-
-    for name, table in data.items():
-        if name not in _TABLES:
-            what = "table" if isinstance(table, dict) else "top-level key"
-            shown = f"[{name}]" if isinstance(table, dict) else f"{name} = {_shown(table)}"
-            raise CardError(
-                f"{src}: unknown {what} {shown}: a model card holds only the tables "
-                f"{_tables_list()}"
-            )
-        if not isinstance(table, dict):
-            raise CardError(
-                f"{src}: {name} = {_shown(table)} ({_type_name(table)}) is not allowed: "
-                f"expected the table [{name}]"
-            )
-        for key, value in table.items():
-            if key not in _TABLES[name]:
-                shown = "a table" if isinstance(value, dict) else _shown(value)
-                raise CardError(
-                    f"{src}: unknown key {name}.{key} = {shown}: the keys of [{name}] are "
-                    f"{', '.join(_TABLES[name])}"
-                )
-
-    for (name, key), allowed in _REQUIRED.items():
-        table = data.get(name, {})
-        if key not in table:
-            raise CardError(
-                f"{src}: {name}.{key} is missing: a model card must say "
-                f"[{name}] {key} = one of {list(allowed)}"
-            )
-        if not isinstance(table[key], str) or table[key] not in allowed:
-            raise _fail(src, name, key, table[key], f"one of {list(allowed)}")
-
-    kwargs: dict[str, Any] = {}
-    where: dict[str, str] = {}
-    for name, table in data.items():
-        for key, value in table.items():
-            field = _TABLES[name][key]
-            if field is None:
-                continue
-            converted = _field_value(src, name, key, field, value)
-            if field in kwargs and kwargs[field] != converted:
-                raise CardError(
-                    f"{src}: {name}.{key} = {_shown(value)} differs from {where[field]} = "
-                    f"{_shown(kwargs[field])}: the experiment has one seed, so give one of them "
-                    "or the same value in both"
-                )
-            kwargs[field] = converted
-            where[field] = f"{name}.{key}"
-
-    demos = data.get("demonstrations", {})
-    if "n_trajectories" in demos:
-        if "coverage" in demos:
-            raise CardError(
-                f"{src}: demonstrations.coverage = {_shown(demos['coverage'])} and "
-                f"demonstrations.n_trajectories = {_shown(demos['n_trajectories'])} are two "
-                "different designs: give either coverage, or n_trajectories and horizon"
-            )
-        if "horizon" not in demos:
-            raise CardError(
-                f"{src}: demonstrations.n_trajectories = {_shown(demos['n_trajectories'])} needs "
-                "demonstrations.horizon, an int >= 1 (steps per rollout)"
-            )
-        kwargs["coverage"] = None
-    elif "horizon" in demos:
-        raise CardError(
-            f"{src}: demonstrations.horizon = {_shown(demos['horizon'])} applies to trajectories "
-            "only: give demonstrations.n_trajectories too, or remove horizon"
-        )
-    n_features = kwargs.get("n_features", GridworldExperiment.n_features)
-    weights = kwargs.get("w_true")
-    if weights is not None and len(weights) != n_features:
-        raise CardError(
-            f"{src}: truth.weights = {_shown(list(weights))} has {len(weights)} weights: expected "
-            f"one per feature, world.n_features = {n_features}"
-        )
-    try:
-        experiment = GridworldExperiment(**kwargs)
-    except ParameterError as exc:  # settings that only conflict with each other
-        raise CardError(f"{src}: {exc}") from None
-
-    return Card(path=path, experiment=experiment, png=_output_png(src, data.get("output", {})))
-
-
-def _output_png(src: str, output: dict) -> Path | None:
-    for key in output:
-        if key != "png":
-            raise CardError(
-                f"{src}: unknown key output.{key} = {_shown(output[key])}: the keys of "
-                "[output] are png"
-            )
-    if "png" not in output:
-        return None
-    value = output["png"]
-    if not isinstance(value, str) or not value.strip():
-        raise _fail(src, "output", "png", value, "a non-empty string (a file path)")
-    return Path(value)
-
-
-def _navigation_card(path: Path, data: dict[str, Any]) -> Card:
-    """A ``kind = "navigation"`` card: its ``[output]`` here, the rest by the navigation
-    experiment's own reader."""
-    src = str(path)
-    output = data.get("output", {})
-    if not isinstance(output, dict):
-        raise CardError(
-            f"{src}: output = {_shown(output)} ({_type_name(output)}) is not allowed: "
-            "expected the table [output]"
-        )
-    png = _output_png(src, output)
-    return Card(path=path, experiment=experiment_from_tables(data, source=src), png=png)
+    experiment = EXPERIMENTS[_kind(src, data)].from_tables(data, source=src)
+    return Card(path=path, experiment=experiment, png=_output_png(src, data.get("output")))
 
 
 def load_card(path: str | PathLike[str]) -> GridworldExperiment | NavigationExperiment:
@@ -391,28 +203,18 @@ def load_card(path: str | PathLike[str]) -> GridworldExperiment | NavigationExpe
     return read_card(path).experiment
 
 
-def _toml_value(value) -> str:
-    if isinstance(value, bool):  # pragma: no cover - no boolean settings
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value)  # a TOML basic string
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"no TOML form for {value!r}")  # pragma: no cover
-
-
-def dump_card(exp: GridworldExperiment, *, png: str | PathLike[str] | None = None) -> str:
+def dump_card(
+    exp: GridworldExperiment | NavigationExperiment, *, png: str | PathLike[str] | None = None
+) -> str:
     """The TOML text of a card that :func:`load_card` reads back as ``exp``.
 
-    Settings that are None (an optional setting left at its default) are left out.
+    Settings that are None (an optional setting left at its default) are left out, and so
+    are a grid-world experiment's settings of another likelihood or method at their
+    defaults; the TOML is written by ``tomli_w``.
 
     Parameters
     ----------
-    exp : GridworldExperiment
+    exp : GridworldExperiment or NavigationExperiment
     png : str or path-like, optional
         ``[output] png``.
 
@@ -420,28 +222,12 @@ def dump_card(exp: GridworldExperiment, *, png: str | PathLike[str] | None = Non
     -------
     str
     """
-    if not isinstance(exp, GridworldExperiment):
-        raise ParameterError(f"`exp` must be a GridworldExperiment, got {type(exp).__name__}")
-    fixed = {("world", "kind"): WORLD_KINDS[0]}
-    lines: list[str] = []
-    for name, keys in _TABLES.items():
-        body = []
-        for key, field in keys.items():
-            if key == "random_seed":  # world.seed already holds the one seed
-                continue
-            if field is None:
-                value = fixed.get((name, key))
-                if name == "output" and png is not None:
-                    value = os.fspath(png)
-            else:
-                value = getattr(exp, field)
-                if field in _QUIET and value == _DEFAULTS[field]:
-                    continue  # a setting of another likelihood or method, at its default
-            if field == "fit_options":
-                inner = ", ".join(f"{k} = {_toml_value(v)}" for k, v in value)
-                body.append(f"{key} = {{{inner}}}")
-            elif value is not None:
-                body.append(f"{key} = {_toml_value(value)}")
-        if body:
-            lines += [f"[{name}]", *body, ""]
-    return "\n".join(lines)
+    if not isinstance(exp, GridworldExperiment | NavigationExperiment):
+        raise ParameterError(
+            "`exp` must be a GridworldExperiment or a NavigationExperiment, got "
+            f"{type(exp).__name__}"
+        )
+    tables = exp.to_tables()
+    if png is not None:
+        tables["output"] = {"png": os.fspath(png)}
+    return tomli_w.dumps(tables)

@@ -22,23 +22,30 @@ leaves the demonstrated states unchanged.
 from __future__ import annotations
 
 import logging
-import math
 import numbers
 import time
-from dataclasses import dataclass, field, fields
-from os import PathLike
-from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, ClassVar
 
 import numpy as np
-import pymc as pm
-import xarray as xr
+from pydantic import BeforeValidator, Field, Strict, model_validator
 
-from pm_birl._validation import Field, is_int, is_real
-from pm_birl.data.demonstrations import Demonstrations, demonstrate
-from pm_birl.data.preferences import Preferences, rank_by_return, rollouts
-from pm_birl.diagnostics import Diagnosis, diagnose
+from pm_birl.data import demonstrate, rank_by_return, rollouts
+from pm_birl.diagnostics import diagnose
 from pm_birl.errors import ParameterError
+from pm_birl.experiments.results import ExperimentResult
+from pm_birl.experiments.schema import (
+    POSITIVE,
+    UNIT,
+    CardKey,
+    Config,
+    Expect,
+    choice,
+    finite_numbers,
+    integer,
+    number,
+    optional,
+    same_names,
+)
 from pm_birl.fitting.fit import METHODS, fit
 from pm_birl.fitting.trajectory import fit_trajectory_birl
 from pm_birl.likelihoods import boltzmann_model
@@ -54,6 +61,7 @@ __all__ = [
     "GridworldExperiment",
     "ExperimentResult",
     "run_experiment",
+    "CARD_TABLES",
 ]
 
 logger = logging.getLogger(__name__)
@@ -89,121 +97,57 @@ _DEFAULT_METHOD = {"boltzmann": "nuts", "preference": "nuts", "trajectory": "map
 ROLLOUT_BETAS = (0.2, 1.0, 5.0, 50.0)
 
 
-# --- field checks -----------------------------------------------------------------------
-def _is_option_value(v) -> bool:
-    return isinstance(v, str | bool) or is_real(v)
+# --- field types ------------------------------------------------------------------------
+def _sorted_options(v):
+    """A mapping (or pairs) of fit options as pairs sorted by name; anything else as given."""
+    pairs = list(v.items()) if isinstance(v, dict) else v
+    if isinstance(pairs, list | tuple) and all(
+        isinstance(p, list | tuple) and len(p) == 2 for p in pairs
+    ):
+        return tuple(sorted(((k, x) for k, x in pairs), key=lambda p: str(p[0])))
+    return v
 
 
-def _options(v) -> tuple[tuple[str, Any], ...]:
-    items = v.items() if isinstance(v, dict) else v
-    return tuple(sorted((str(k), x) for k, x in items))
+_OptionValue = (
+    bool
+    | Annotated[int, Strict()]
+    | Annotated[float, Strict(), Field(allow_inf_nan=False)]
+    | Annotated[str, Strict()]
+)
+_FitOptions = Annotated[
+    tuple[tuple[Annotated[str, Strict(), Field(min_length=1)], _OptionValue], ...],
+    BeforeValidator(_sorted_options),
+    Expect("a mapping of option names to numbers, strings or booleans"),
+]
+_COUNT = integer(1)
 
-
-def _is_options(v) -> bool:
-    if isinstance(v, dict):
-        items = list(v.items())
-    elif isinstance(v, tuple | list):
-        if not all(isinstance(p, tuple | list) and len(p) == 2 for p in v):
-            return False
-        items = list(v)
-    else:
-        return False
-    return all(isinstance(k, str) and k and _is_option_value(x) for k, x in items)
-
-
-def _is_weights(v) -> bool:
-    if isinstance(v, str | bytes | dict) or not hasattr(v, "__len__"):
-        return False
-    arr = np.asarray(v, dtype=object)
-    return arr.ndim == 1 and arr.size > 0 and all(is_real(x) for x in arr.tolist())
-
-
-def _int_field(lower: int, *, optional: str | None = None) -> Field:
-    """An int >= ``lower``; ``optional`` says what None means, when it is allowed."""
-    text = f"an int >= {lower}"
-    if optional is not None:
-        text = f"None ({optional}) or {text}"
-    return Field(text, lambda v: is_int(v) and v >= lower, int, optional is not None)
-
-
-_UNIT = Field("a number in [0, 1)", lambda v: is_real(v) and 0.0 <= v < 1.0, float)
-_POSITIVE = Field("a finite number > 0", lambda v: is_real(v) and v > 0.0, float)
-
-#: The check of every field, by name; the model cards (:mod:`pm_birl.experiments.cards`)
-#: use them too.
-FIELDS: dict[str, Field] = {
-    "size": _int_field(2),
-    "n_features": _int_field(1),
-    "slip": _UNIT,
-    "discount": _UNIT,
-    "coverage": Field(
-        "a number in (0, 1] (None with n_trajectories)",
-        lambda v: is_real(v) and 0.0 < v <= 1.0,
-        float,
-        optional=True,
+#: Card tables and keys -> the fields they set (see :mod:`pm_birl.experiments.cards`);
+#: ``world.seed`` and ``sampler.random_seed`` both set ``seed``.
+CARD_TABLES: dict[str, dict[str, CardKey]] = {
+    "world": {"kind": ("gridworld",)}
+    | same_names("size", "n_features", "slip", "discount", "seed"),
+    "demonstrations": same_names(
+        "coverage", "n_trajectories", "horizon", "expert_beta", "rollout_betas", "n_pairs"
     ),
-    "n_trajectories": _int_field(1, optional="the state-coverage design"),
-    "horizon": _int_field(1, optional="the state-coverage design"),
-    "expert_beta": Field(
-        "None (the optimal expert) or a finite number > 0",
-        _POSITIVE.ok,
-        float,
-        optional=True,
-    ),
-    "beta": _POSITIVE,
-    "prior": Field(f"one of {list(PRIORS)}", lambda v: isinstance(v, str) and v in PRIORS, str),
-    "prior_scale": _POSITIVE,
-    "w_true": Field(
-        "None or a non-empty 1-D sequence of finite numbers, one per feature",
-        _is_weights,
-        lambda v: tuple(float(x) for x in np.asarray(v, dtype=object).tolist()),
-        optional=True,
-    ),
-    "draws": _int_field(1),
-    "tune": _int_field(0),
-    "chains": _int_field(1),
-    "cores": _int_field(1, optional="PyMC's default"),
-    "nuts_sampler": Field(
-        f"None (PyMC's default) or one of {list(NUTS_SAMPLERS)}",
-        lambda v: isinstance(v, str) and v in NUTS_SAMPLERS,
-        str,
-        optional=True,
-    ),
-    "mass_matrix": Field(
-        f"None (low_rank with nutpie) or one of {list(MASS_MATRICES)} (nutpie only)",
-        lambda v: isinstance(v, str) and v in MASS_MATRICES,
-        str,
-        optional=True,
-    ),
-    "seed": _int_field(0),
-    "likelihood": Field(
-        f"one of {list(LIKELIHOODS)}", lambda v: isinstance(v, str) and v in LIKELIHOODS, str
-    ),
-    "method": Field(
-        f"None (the likelihood's default) or one of {list(METHODS)}",
-        lambda v: isinstance(v, str) and v in METHODS,
-        str,
-        optional=True,
-    ),
-    "fit_options": Field(
-        "a mapping of option names to numbers, strings or booleans",
-        _is_options,
-        _options,
-    ),
-    "rollout_betas": Field(
-        "a non-empty 1-D sequence of finite numbers > 0",
-        lambda v: _is_weights(v) and all(x > 0 for x in np.asarray(v, dtype=object).tolist()),
-        lambda v: tuple(float(x) for x in np.asarray(v, dtype=object).tolist()),
-    ),
-    "n_pairs": _int_field(1, optional="every strictly ordered pair"),
-    "normalize": Field('None (no gauge) or "unit"', lambda v: v == "unit", str, optional=True),
-    "iterations": _int_field(1),
+    "model": same_names("likelihood", "beta", "prior", "prior_scale", "normalize"),
+    "fit": same_names("method", "iterations") | {"options": "fit_options"},
+    "truth": {"weights": "w_true"},
+    "sampler": same_names("draws", "tune", "chains", "cores", "nuts_sampler", "mass_matrix")
+    | {"random_seed": "seed"},
+    "output": {"png": None},
 }
+#: Keywords of the fit that the experiment passes itself (not allowed in ``fit_options``).
+_SET_BY_THE_EXPERIMENT = (
+    "random_seed", "progressbar", "method", "iterations", "beta", "prior", "prior_scale",
+    "normalize",
+)  # fmt: skip
+#: Settings that a written card leaves out at their defaults (they belong to one
+#: likelihood or method).
+_QUIET = ("method", "fit_options", "rollout_betas", "n_pairs", "normalize", "iterations")
 
 
 # --- the experiment ---------------------------------------------------------------------
-@dataclass(frozen=True)
-class GridworldExperiment:
+class GridworldExperiment(Config):
     """Every setting of a BIRL experiment on a :class:`~pm_birl.GridWorld`.
 
     The defaults are the standard experiment of ``models/gridworld-boltzmann.toml`` (and of
@@ -297,36 +241,52 @@ class GridworldExperiment:
     (0.5, 5.0, None)
     """
 
-    size: int = 8
-    n_features: int = 4
-    slip: float = 0.1
-    discount: float = 0.95
-    coverage: float | None = 0.5
-    n_trajectories: int | None = None
-    horizon: int | None = None
-    expert_beta: float | None = None
-    beta: float = 5.0
-    prior: str = "normal"
-    prior_scale: float = 1.0
-    w_true: tuple[float, ...] | None = None
-    draws: int = 1000
-    tune: int = 1000
-    chains: int = 4
-    cores: int | None = None
-    nuts_sampler: str | None = None
-    mass_matrix: str | None = None
-    seed: int = 0
-    likelihood: str = "boltzmann"
-    method: str | None = None
-    fit_options: tuple[tuple[str, Any], ...] = ()
-    rollout_betas: tuple[float, ...] = ROLLOUT_BETAS
-    n_pairs: int | None = None
-    normalize: str | None = None
-    iterations: int = 10
+    size: integer(2) = 8
+    n_features: _COUNT = 4
+    slip: UNIT = 0.1
+    discount: UNIT = 0.95
+    coverage: optional(
+        number("a number in (0, 1]", gt=0.0, le=1.0), "the trajectory design, with n_trajectories"
+    ) = 0.5
+    n_trajectories: optional(_COUNT, "the state-coverage design") = None
+    horizon: optional(_COUNT, "the state-coverage design") = None
+    expert_beta: optional(POSITIVE, "the optimal expert") = None
+    beta: POSITIVE = 5.0
+    prior: choice(tuple(PRIORS)) = "normal"
+    prior_scale: POSITIVE = 1.0
+    w_true: optional(
+        finite_numbers("a non-empty 1-D sequence of finite numbers, one per feature"),
+        "drawn from N(0, 1) with the seed",
+    ) = None
+    draws: _COUNT = 1000
+    tune: integer(0) = 1000
+    chains: _COUNT = 4
+    cores: optional(_COUNT, "PyMC's default") = None
+    nuts_sampler: optional(choice(NUTS_SAMPLERS), "PyMC's default") = None
+    mass_matrix: optional(
+        choice(MASS_MATRICES, f"one of {list(MASS_MATRICES)} (nutpie only)"),
+        "low_rank with nutpie",
+    ) = None
+    seed: integer(0) = 0
+    likelihood: choice(LIKELIHOODS) = "boltzmann"
+    method: optional(choice(METHODS), "the likelihood's default") = None
+    fit_options: _FitOptions = ()
+    rollout_betas: finite_numbers("a non-empty 1-D sequence of finite numbers > 0", gt=0.0) = (
+        ROLLOUT_BETAS
+    )
+    n_pairs: optional(_COUNT, "every strictly ordered pair") = None
+    normalize: optional(choice(("unit",)), "no gauge") = None
+    iterations: _COUNT = 10
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            object.__setattr__(self, f.name, FIELDS[f.name](f.name, getattr(self, f.name)))
+    card_tables: ClassVar[dict[str, dict[str, CardKey]]] = CARD_TABLES
+    card_required: ClassVar[tuple[tuple[str, str], ...]] = (
+        ("world", "kind"),
+        ("model", "likelihood"),
+    )
+
+    @model_validator(mode="after")
+    def _consistent(self) -> GridworldExperiment:
+        """Checks between fields (raise ParameterError, never a pydantic error)."""
         if self.mass_matrix is not None and self.nuts_sampler not in (None, "nutpie"):
             raise ParameterError(
                 f"`mass_matrix` = {self.mass_matrix!r} is a nutpie setting, but `nuts_sampler` "
@@ -342,8 +302,8 @@ class GridworldExperiment:
             if self.coverage is not None:
                 raise ParameterError(
                     f"`coverage` = {self.coverage!r} and `n_trajectories` = "
-                    f"{self.n_trajectories} are two different designs: pass coverage=None "
-                    "for trajectories"
+                    f"{self.n_trajectories} are two different designs: give either coverage, or "
+                    "n_trajectories and horizon (with coverage=None)"
                 )
         else:
             if self.horizon is not None:
@@ -373,11 +333,18 @@ class GridworldExperiment:
                 f"`normalize` = {self.normalize!r} is the gauge of the preference likelihood; "
                 f"leave it None with `likelihood` = {self.likelihood!r}"
             )
+        taken = sorted(set(dict(self.fit_options)) & set(_SET_BY_THE_EXPERIMENT))
+        if taken:
+            raise ParameterError(
+                f"`fit_options` = {dict(self.fit_options)!r} names {taken}, which the experiment "
+                f"sets itself: expected none of {list(_SET_BY_THE_EXPERIMENT)}"
+            )
         if self.w_true is not None and len(self.w_true) != self.n_features:
             raise ParameterError(
                 f"`w_true` must hold one weight per feature (n_features = {self.n_features}), "
                 f"got {len(self.w_true)} weights {list(self.w_true)}"
             )
+        return self
 
     @property
     def fit_method(self) -> str:
@@ -411,188 +378,43 @@ class GridworldExperiment:
 
     def to_dict(self) -> dict[str, Any]:
         """The settings as a JSON-ready dict (tuples as lists, ``fit_options`` as a dict)."""
-        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out = self.settings()
         for key in ("w_true", "rollout_betas"):
             if out[key] is not None:
                 out[key] = list(out[key])
         out["fit_options"] = dict(self.fit_options)
         return out
 
+    @classmethod
+    def _card_settings(cls, kwargs: dict[str, Any], tables) -> dict[str, Any]:
+        """A card with ``n_trajectories`` has the trajectory design (coverage None)."""
+        demos = tables.get("demonstrations", {})
+        if "n_trajectories" in demos and "coverage" not in demos:
+            kwargs["coverage"] = None
+        return kwargs
 
-# --- the result -------------------------------------------------------------------------
-def _json_float(x) -> float | None:
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class ExperimentResult:
-    """What :func:`run_experiment` returns.
-
-    Attributes
-    ----------
-    experiment : GridworldExperiment
-        The settings.
-    world : GridWorld
-    demos : Demonstrations or Preferences
-        The demonstrations, or the ranked preferences of the preference likelihood.
-    w_true : ndarray, shape (n_features,)
-        True reward weights (given or drawn).
-    model : pm.Model
-        The fitted model (Boltzmann, preference, or the final trajectory model).
-    idata : xarray.DataTree
-        The fit (:attr:`pm_birl.fitting.fit.FitResult.idata`), with the groups
-        ``posterior`` and ``log_likelihood`` (MCMC: also ``sample_stats``; the trajectory
-        likelihood: also ``history``). A MAP fit is one draw with
-        ``posterior.attrs["point_estimate"] = True``.
-    diagnosis : Diagnosis or None
-        :func:`pm_birl.diagnose` of ``w`` for the MCMC methods; None for MAP, ADVI and
-        AVRIL, where R-hat and ESS do not apply.
-    metrics : dict of str to float
-        :func:`pm_birl.metrics.posterior_metrics`: ``nevd``, ``evd``,
-        ``policy_accuracy``, ``cosine``.
-    seconds : float
-        Wall time of the whole fit: world, demonstrations, model, compilation, sampling
-        and log likelihood.
-    sample_seconds : float or None
-        Sampling time reported by the sampler (``idata.posterior.attrs["sampling_time"]``),
-        None when it is absent.
-    """
-
-    experiment: GridworldExperiment
-    world: GridWorld
-    demos: Demonstrations | Preferences
-    w_true: np.ndarray
-    model: pm.Model
-    idata: xr.DataTree
-    diagnosis: Diagnosis | None
-    metrics: dict[str, float]
-    seconds: float
-    sample_seconds: float | None = field(default=None)
-
-    @property
-    def w_mean(self) -> np.ndarray:
-        """Posterior mean of ``w``, shape ``(n_features,)``."""
-        w = self.idata["posterior"]["w"]
-        return np.asarray(w.mean(dim=("chain", "draw")).values, dtype=np.float64)
-
-    def summary(self):
-        """The ArviZ summary table of ``w`` (:func:`arviz.summary`).
-
-        Returns
-        -------
-        pandas.DataFrame
-            One row per feature, ``w[f0]`` ..., with the mean, sd, credible interval,
-            bulk and tail ESS, R-hat and MCSE columns of ArviZ 1.x.
-        """
-        import arviz as az
-
-        if self.diagnosis is None:  # a point or independent draws: no chain diagnostics
-            return az.summary(self.idata, var_names=["w"], kind="stats")
-        return az.summary(self.idata, var_names=["w"])
-
-    def to_dict(self) -> dict[str, Any]:
-        """The figures of the run as JSON-ready Python values (NaN and inf become None).
-
-        Keys: ``method``, ``likelihood``; ``rhat_max``, ``ess_bulk_min``,
-        ``ess_tail_min``, ``divergences``, ``ok`` (from :attr:`diagnosis`; None without
-        one); ``nevd``, ``evd``, ``policy_accuracy``, ``cosine``
-        (from :attr:`metrics`), ``seconds``, ``sample_seconds``, ``w_true``, ``w_mean``
-        and ``experiment`` (:meth:`GridworldExperiment.to_dict`).
-        """
-        d = self.diagnosis
-        out: dict[str, Any] = {
-            "method": self.experiment.fit_method,
-            "likelihood": self.experiment.likelihood,
-            "rhat_max": None if d is None else _json_float(d.rhat_max),
-            "ess_bulk_min": None if d is None else _json_float(d.ess_bulk_min),
-            "ess_tail_min": None if d is None else _json_float(d.ess_tail_min),
-            "divergences": None if d is None else int(d.divergences),
-            "ok": None if d is None else bool(d.ok),
-        }
-        for key in ("nevd", "evd", "policy_accuracy", "cosine"):
-            out[key] = _json_float(self.metrics[key])
-        out["seconds"] = _json_float(self.seconds)
-        out["sample_seconds"] = (
-            None if self.sample_seconds is None else _json_float(self.sample_seconds)
-        )
-        out["w_true"] = [float(x) for x in self.w_true]
-        out["w_mean"] = [_json_float(x) for x in self.w_mean]
-        out["experiment"] = self.experiment.to_dict()
-        return out
-
-    def plot(self, path: str | PathLike[str]) -> Path:
-        """Write the reward heatmap (true, posterior mean, posterior sd) as a PNG.
-
-        Draws :func:`pm_birl.plotting.plot_reward_posterior` with ``w_true``, renders it
-        with the Agg canvas (whatever the pyplot backend) and closes the figure.
-
-        Parameters
-        ----------
-        path : str or path-like
-            File to write; its directory must exist.
-
-        Returns
-        -------
-        pathlib.Path
-            ``path``.
-
-        Raises
-        ------
-        ParameterError
-            If the directory of ``path`` does not exist.
-        """
-        import matplotlib.pyplot as plt
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-        from pm_birl.plotting import plot_reward_posterior
-
-        path = Path(path)
-        if not path.parent.is_dir():
-            raise ParameterError(
-                f"cannot write the PNG `path` = {str(path)!r}: directory "
-                f"{str(path.parent)!r} does not exist"
-            )
-        fig = plot_reward_posterior(self.world, self.idata, w_true=self.w_true)
-        try:
-            FigureCanvasAgg(fig)
-            fig.savefig(path, format="png", dpi=100)
-        finally:
-            plt.close(fig)
-        logger.info("wrote %s", path)
-        return path
-
-    def __repr__(self) -> str:
-        m = self.metrics
-        return (
-            f"ExperimentResult({self.experiment!r}, "
-            f"ok={None if self.diagnosis is None else self.diagnosis.ok}, "
-            f"nevd={m['nevd']:.4g}, cosine={m['cosine']:.4g}, seconds={self.seconds:.1f})"
-        )
+    def to_tables(self) -> dict[str, dict[str, Any]]:
+        """The card tables (:meth:`Config.to_tables`), without the settings of another
+        likelihood or method that are at their defaults."""
+        tables = super().to_tables()
+        defaults = type(self)()
+        for table, keys in self.card_tables.items():
+            for key, name in keys.items():
+                if name in _QUIET and getattr(self, name) == getattr(defaults, name):
+                    tables.get(table, {}).pop(key, None)
+        if self.fit_options:
+            tables["fit"]["options"] = dict(self.fit_options)
+        return {t: body for t, body in tables.items() if body}
 
 
-# --- running ---------------------------------------------------------------------------
+# --- running ----------------------------------------------------------------------------
 def _data(exp: GridworldExperiment, world: GridWorld, w_true: np.ndarray, rng):
     """The demonstrations (or ranked preferences) of ``exp``."""
+    design = {"n_trajectories": exp.n_trajectories, "horizon": exp.horizon, "rng": rng}
     if exp.likelihood == "preference":
-        trajectories = rollouts(
-            world,
-            w_true,
-            n_trajectories=exp.n_trajectories,
-            horizon=exp.horizon,
-            beta=list(exp.rollout_betas),
-            rng=rng,
-        )
+        trajectories = rollouts(world, w_true, beta=list(exp.rollout_betas), **design)
         return rank_by_return(trajectories, w_true, world, n_pairs=exp.n_pairs, rng=rng)
-    return demonstrate(
-        world,
-        w_true,
-        coverage=exp.coverage,
-        beta=exp.expert_beta,
-        n_trajectories=exp.n_trajectories,
-        horizon=exp.horizon,
-        rng=rng,
-    )
+    return demonstrate(world, w_true, coverage=exp.coverage, beta=exp.expert_beta, **design)
 
 
 def run_experiment(exp: GridworldExperiment, *, progressbar: bool = False) -> ExperimentResult:
@@ -640,44 +462,21 @@ def run_experiment(exp: GridworldExperiment, *, progressbar: bool = False) -> Ex
         w_true = np.asarray(exp.w_true, dtype=np.float64)
     w_true.setflags(write=False)
     data = _data(exp, world, w_true, np.random.default_rng(demo_stream))
-    method = exp.fit_method
+    prior = {"beta": exp.beta, "prior": exp.prior, "prior_scale": exp.prior_scale}
+    run = {"random_seed": exp.seed, "progressbar": progressbar, **exp.fit_kwargs}
     if exp.likelihood == "trajectory":
         traj_fit = fit_trajectory_birl(
-            world,
-            data,
-            iterations=exp.iterations,
-            method=method,
-            beta=exp.beta,
-            prior=exp.prior,
-            prior_scale=exp.prior_scale,
-            random_seed=exp.seed,
-            progressbar=progressbar,
-            **exp.fit_kwargs,
+            world, data, iterations=exp.iterations, method=exp.fit_method, **prior, **run
         )
         model, idata = traj_fit.model, traj_fit.idata
         mcmc = "sample_stats" in idata.children
         diagnosis = diagnose(idata, var_names="w") if mcmc else None
     else:
         if exp.likelihood == "preference":
-            model = preference_model(
-                world,
-                data,
-                beta=exp.beta,
-                prior=exp.prior,
-                prior_scale=exp.prior_scale,
-                normalize=exp.normalize,
-            )
+            model = preference_model(world, data, normalize=exp.normalize, **prior)
         else:
-            model = boltzmann_model(
-                world, data, beta=exp.beta, prior=exp.prior, prior_scale=exp.prior_scale
-            )
-        result = fit(
-            model,
-            method=method,
-            random_seed=exp.seed,
-            progressbar=progressbar,
-            **exp.fit_kwargs,
-        )
+            model = boltzmann_model(world, data, **prior)
+        result = fit(model, method=exp.fit_method, **run)
         idata, diagnosis = result.idata, result.diagnosis
     seconds = time.perf_counter() - start
     raw = idata["posterior"].attrs.get("sampling_time")

@@ -35,14 +35,11 @@ import logging
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
-from os import PathLike
-from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, ClassVar
 
 import numpy as np
+from pydantic import Field, Strict, field_validator, model_validator
 
-from pm_birl._validation import Field, is_int, is_real
 from pm_birl.errors import ParameterError
 from pm_birl.experiments.behaviours import (
     BEHAVIOURS,
@@ -59,6 +56,21 @@ from pm_birl.experiments.behaviours import (
     path_metrics,
     policy_metrics,
 )
+from pm_birl.experiments.results import NavigationResult
+from pm_birl.experiments.schema import (
+    NON_NEGATIVE,
+    POSITIVE,
+    UNIT,
+    CardKey,
+    CardValueError,
+    Config,
+    Expect,
+    choice,
+    integer,
+    not_allowed,
+    optional,
+    same_names,
+)
 from pm_birl.worlds.navigation.features import FEATURE_NAMES
 
 __all__ = [
@@ -69,6 +81,7 @@ __all__ = [
     "NavigationResult",
     "run_navigation_experiment",
     "experiment_from_tables",
+    "CARD_TABLES",
 ]
 
 logger = logging.getLogger(__name__)
@@ -87,54 +100,25 @@ SCENE_FEATURES: dict[str, tuple[str, ...]] = {
     "street": ("social", "slipstream", "goal_deviation", "time"),
 }
 
-
-# --- field checks ------------------------------------------------------------------------
-def _int_range(lo: int, hi: int | None = None) -> Field:
-    text = f"an integer >= {lo}" if hi is None else f"an integer in [{lo}, {hi}]"
-    return Field(text, lambda v: is_int(v) and v >= lo and (hi is None or v <= hi), int)
-
-
-def _choice(options: tuple[str, ...]) -> Field:
-    return Field(f"one of {list(options)}", lambda v: isinstance(v, str) and v in options, str)
-
-
-_POSITIVE = Field("a finite number > 0", lambda v: is_real(v) and v > 0, float)
-
-#: The check of every field of :class:`NavigationExperiment`, by name.
-CHECKS: dict[str, Field] = {
-    "behaviour": _choice(BEHAVIOURS),
-    "scene": _choice(SCENES),
-    "seed": _int_range(0),
-    "crossing_pair": Field(
-        "None (True on the lobby, False elsewhere) or a bool (True on the lobby only)",
-        lambda v: isinstance(v, bool),
-        bool,
-        optional=True,
-    ),
-    "max_vertices": _int_range(3, 300),
-    "n_initial": _int_range(0),
-    "max_rounds": _int_range(0),
-    "connection_radius": _POSITIVE,
-    "discount": Field("a number in [0, 1)", lambda v: is_real(v) and 0 <= v < 1, float),
-    "n_demonstrations": _int_range(1),
-    "expert_beta": Field(
-        "None (the optimal expert) or a finite number > 0", _POSITIVE.ok, float, optional=True
-    ),
-    "horizon": _int_range(1),
-    "time_cost": Field("a finite number >= 0", lambda v: is_real(v) and v >= 0, float),
-    "beta": _POSITIVE,
-    "prior": _choice(PRIORS),
-    "prior_scale": _POSITIVE,
-    "iterations": _int_range(1),
-    "method": _choice(FIT_METHODS),
-    "n_uniform": _int_range(1),
-    "map_jacobian": _choice(MAP_JACOBIAN),
+#: Card tables and keys -> the fields they set (a tuple: the values of a key that
+#: selects a kind; None: read by :mod:`pm_birl.experiments.cards`).
+CARD_TABLES: dict[str, dict[str, CardKey]] = {
+    "world": {"kind": ("navigation",)}
+    | same_names("scene", "seed", "crossing_pair", "max_vertices", "n_initial", "max_rounds")
+    | same_names("connection_radius", "discount"),
+    "behaviour": {"name": "behaviour", "time_cost": "time_cost"},
+    "demonstrations": same_names("n_demonstrations")
+    | {"expert": ("boltzmann", "optimal")}
+    | same_names("expert_beta", "horizon"),
+    "model": {"likelihood": ("trajectory",)} | same_names("beta", "prior", "prior_scale"),
+    "fit": same_names("method", "iterations", "n_uniform", "map_jacobian"),
+    # where the picture goes: read (and checked) by pm_birl.experiments.cards.read_card
+    "output": {"png": None},
 }
 
 
 # --- the experiment ------------------------------------------------------------------------
-@dataclass(frozen=True)
-class NavigationExperiment:
+class NavigationExperiment(Config):
     """Every setting of a navigation-behaviour experiment, validated on construction.
 
     Parameters
@@ -203,37 +187,46 @@ class NavigationExperiment:
         Naming the field, the value and the expected form.
     """
 
-    behaviour: str = "polite"
-    scene: str = "lobby"
-    seed: int = 0
-    crossing_pair: bool | None = None
-    max_vertices: int = 150
-    n_initial: int = 80
-    max_rounds: int = 200
-    connection_radius: float = 1.8
-    discount: float = 0.99
-    n_demonstrations: int = 10
-    expert_beta: float | None = 5.0
-    horizon: int = 100
-    time_cost: float = DEFAULT_TIME_COST
-    beta: float = 0.3
-    prior: str = "cost"
-    prior_scale: float = 2.0
-    iterations: int = 10
-    method: str = "map"
-    n_uniform: int = 5
-    map_jacobian: str = "best"
+    behaviour: choice(BEHAVIOURS) = "polite"
+    scene: choice(SCENES) = "lobby"
+    seed: integer(0) = 0
+    crossing_pair: optional(
+        Annotated[bool, Strict(), Expect("a bool (True on the lobby only)")],
+        "True on the lobby, False elsewhere",
+    ) = Field(None, validate_default=True)
+    max_vertices: integer(3, 300) = 150
+    n_initial: integer(0) = 80
+    max_rounds: integer(0) = 200
+    connection_radius: POSITIVE = 1.8
+    discount: UNIT = 0.99
+    n_demonstrations: integer(1) = 10
+    expert_beta: optional(POSITIVE, "the optimal expert") = 5.0
+    horizon: integer(1) = 100
+    time_cost: NON_NEGATIVE = DEFAULT_TIME_COST
+    beta: POSITIVE = 0.3
+    prior: choice(PRIORS) = "cost"
+    prior_scale: POSITIVE = 2.0
+    iterations: integer(1) = 10
+    method: choice(FIT_METHODS) = "map"
+    n_uniform: integer(1) = 5
+    map_jacobian: choice(MAP_JACOBIAN) = "best"
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            object.__setattr__(
-                self,
-                f.name,
-                CHECKS[f.name](f.name, getattr(self, f.name), owner="NavigationExperiment"),
-            )
-        if self.crossing_pair is None:
-            object.__setattr__(self, "crossing_pair", self.scene == "lobby")
-        elif self.crossing_pair and self.scene != "lobby":
+    card_tables: ClassVar[dict[str, dict[str, CardKey]]] = CARD_TABLES
+    card_required: ClassVar[tuple[tuple[str, str], ...]] = (
+        ("world", "kind"),
+        ("model", "likelihood"),
+    )
+
+    @field_validator("crossing_pair")
+    @classmethod
+    def _crossing_pair_default(cls, value, info):
+        """None is True on the lobby and False elsewhere."""
+        return info.data.get("scene") == "lobby" if value is None else value
+
+    @model_validator(mode="after")
+    def _consistent(self) -> NavigationExperiment:
+        """Checks between fields (raise ParameterError, never a pydantic error)."""
+        if self.crossing_pair and self.scene != "lobby":
             raise ParameterError(
                 f"NavigationExperiment `crossing_pair` = True needs scene 'lobby', got scene "
                 f"{self.scene!r}; expected None or False"
@@ -245,6 +238,7 @@ class NavigationExperiment:
                 f"scene {self.scene!r} lacks (it has {SCENE_FEATURES[self.scene]}); expected "
                 f"one of {list(allowed)}"
             )
+        return self
 
     @property
     def feature_names(self) -> tuple[str, ...]:
@@ -271,168 +265,49 @@ class NavigationExperiment:
             "discount": self.discount,
         }
 
-    def to_dict(self) -> dict[str, Any]:
-        """Every field, JSON-ready; ``NavigationExperiment(**d)`` rebuilds it."""
-        return asdict(self)
-
-
-# --- the result ----------------------------------------------------------------------------
-def _json(x):
-    if isinstance(x, float | np.floating):
-        return float(x) if math.isfinite(x) else None
-    return x
-
-
-@dataclass(frozen=True, eq=False)
-class NavigationResult:
-    """What :func:`run_navigation_experiment` returns.
-
-    Attributes
-    ----------
-    experiment : NavigationExperiment
-    graph : NavigationGraph
-        The controller graph (``graph.scene`` is the scene).
-    demonstrations : Demonstrations
-        The expert's trajectories.
-    fit : TrajectoryFit
-        The trajectory BIRL fit.
-    w_true, w_learned : ndarray, shape (K,)
-        Generating and learned weights (dims: the scene's features).
-    cosine : float
-        Uncentred cosine of ``w_learned`` to ``w_true``.
-    metrics : pandas.DataFrame
-        Columns :data:`~pm_birl.experiments.behaviours.METRIC_NAMES`; rows
-        ``"learned"`` (the learned weights' optimal policy, nominal path),
-        ``"demonstrated"`` (mean over the expert's demonstrations that reached the goal)
-        and one per compared behaviour (its generating weights' optimal policy on the same
-        graph, nominal path).
-    distances : dict of str to float
-        Distance of the learned metrics to each compared behaviour's
-        (:func:`~pm_birl.experiments.behaviours.metric_distances`).
-    learned_path : ndarray of shape (T, 3), or None
-        Nominal path of the learned policy (None when it loops without reaching the goal).
-    demonstrated_paths : list of ndarray, shape (T_i, 3)
-        The expert's driven paths.
-    reached_fraction : float
-        Fraction of demonstrations that reached the goal.
-    build_seconds, fit_seconds, seconds : float
-        Wall time of the graph, of the fit, and of the whole run.
-    """
-
-    experiment: NavigationExperiment
-    graph: Any
-    demonstrations: Any
-    fit: Any
-    w_true: np.ndarray
-    w_learned: np.ndarray
-    cosine: float
-    metrics: Any
-    distances: dict[str, float]
-    learned_path: np.ndarray | None
-    demonstrated_paths: list[np.ndarray]
-    reached_fraction: float
-    build_seconds: float
-    fit_seconds: float
-    seconds: float
-    jacobian: bool = False
-
-    @property
-    def closest(self) -> str | None:
-        """The compared behaviour whose metrics are nearest the learned policy's.
-
-        None when every distance is infinite (the learned policy never reaches the goal).
-        """
-        best = min(self.distances, key=self.distances.__getitem__)
-        return best if math.isfinite(self.distances[best]) else None
-
-    @property
-    def matches(self) -> bool:
-        """The learned metrics are strictly closer to the own expert's than to any other's."""
-        own = self.distances[self.experiment.behaviour]
-        others = [d for b, d in self.distances.items() if b != self.experiment.behaviour]
-        return bool(math.isfinite(own) and all(own < d for d in others))
-
-    @property
-    def n_vertices(self) -> int:
-        """Vertices of the graph."""
-        return int(self.graph.n_states)
-
-    @property
-    def n_edges(self) -> int:
-        """Controllers of the graph."""
-        return int(self.graph.n_edges)
-
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready summary (NaN and inf become None)."""
-        names = list(self.experiment.feature_names)
+    def expert_kwargs(self) -> dict[str, Any]:
+        """Keywords of :func:`~pm_birl.experiments.behaviours.expert_demonstrations`."""
         return {
-            "experiment": self.experiment.to_dict(),
-            "cosine": _json(self.cosine),
-            "n_vertices": self.n_vertices,
-            "n_edges": self.n_edges,
-            "seconds": _json(self.seconds),
-            "build_seconds": _json(self.build_seconds),
-            "fit_seconds": _json(self.fit_seconds),
-            "feature_names": names,
-            "w_true": dict(zip(names, (float(x) for x in self.w_true), strict=True)),
-            "w_learned": dict(zip(names, (float(x) for x in self.w_learned), strict=True)),
-            "metrics": {
-                row: {m: _json(float(v)) for m, v in self.metrics.loc[row].items()}
-                for row in self.metrics.index
-            },
-            "distances": {b: _json(d) for b, d in self.distances.items()},
-            "closest": self.closest,
-            "matches": self.matches,
-            "reached_fraction": float(self.reached_fraction),
-            "learned_reaches_goal": self.learned_path is not None,
-            "jacobian": bool(self.jacobian),
+            "n_demonstrations": self.n_demonstrations,
+            "rationality": self.expert_beta,
+            "horizon": self.horizon,
         }
 
-    def plot(self, path: str | PathLike[str]) -> Path:
-        """Write a PNG: scene, graph, the learned policy's path and the expert trajectories.
+    def fit_kwargs(self) -> dict[str, Any]:
+        """Keywords of :func:`~pm_birl.fitting.trajectory.fit_trajectory_birl` but the prior
+        (a distribution for ``"cost"``), the Jacobian choice and the seed."""
+        return {
+            "iterations": self.iterations,
+            "method": self.method,
+            "n_initial": self.n_uniform,
+            "beta": self.beta,
+            "prior_scale": self.prior_scale,
+        }
 
-        Parameters
-        ----------
-        path : str or path-like
-            Where the PNG goes (its folder must exist).
+    def to_dict(self) -> dict[str, Any]:
+        """Every field, JSON-ready; ``NavigationExperiment(**d)`` rebuilds it."""
+        return self.settings()
 
-        Returns
-        -------
-        pathlib.Path
-        """
-        import matplotlib.pyplot as plt
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-        out = Path(path)
-        if not out.parent.is_dir():
-            raise ParameterError(
-                f"cannot write the PNG `path` = {str(out)!r}: directory "
-                f"{str(out.parent)!r} does not exist"
-            )
-        fig, ax = plt.subplots(figsize=(7, 7))
-        try:
-            FigureCanvasAgg(fig)  # render with Agg whatever the pyplot backend
-            self.graph.plot(ax)
-            for i, p in enumerate(self.demonstrated_paths):
-                ax.plot(
-                    p[:, 0], p[:, 1], "-", color="C1", lw=1.0, alpha=0.7, zorder=3,
-                    label="expert" if i == 0 else None,
+    @classmethod
+    def _card_settings(cls, kwargs: dict[str, Any], tables) -> dict[str, Any]:
+        """``demonstrations.expert = "optimal"`` is the expert without ``expert_beta``."""
+        demo = tables.get("demonstrations", {})
+        if demo.get("expert") == "optimal":
+            if "expert_beta" in demo:
+                raise CardValueError(
+                    not_allowed(
+                        "demonstrations.expert_beta", demo["expert_beta"],
+                        'no expert_beta with expert = "optimal" (the optimal expert has none)',
+                    )
                 )  # fmt: skip
-            if self.learned_path is not None:
-                lp = self.learned_path
-                ax.plot(lp[:, 0], lp[:, 1], "-", color="C3", lw=2.5, zorder=4, label="learned")
-            exp = self.experiment
-            reach = "" if self.learned_path is not None else " (learned policy loops)"
-            ax.set_title(
-                f"{exp.behaviour} on {exp.scene} (seed {exp.seed}): cosine {self.cosine:.2f}, "
-                f"closest {self.closest}{reach}",
-                fontsize=9,
-            )
-            ax.legend(loc="upper left", fontsize=8)
-            fig.savefig(out, dpi=110, bbox_inches="tight")
-        finally:
-            plt.close(fig)
-        return out
+            kwargs["expert_beta"] = None
+        return kwargs
+
+    def to_tables(self) -> dict[str, dict[str, Any]]:
+        """The card tables (:meth:`Config.to_tables`); the optimal expert says so."""
+        tables = super().to_tables()
+        tables["demonstrations"]["expert"] = "boltzmann" if self.expert_beta else "optimal"
+        return tables
 
 
 # --- running ---------------------------------------------------------------------------
@@ -483,28 +358,14 @@ def run_navigation_experiment(exp: NavigationExperiment) -> NavigationResult:
     nav = build_navigation_graph(scene, rng=np.random.default_rng(s_graph), **exp.graph_kwargs())
     build_seconds = time.perf_counter() - t0
     w_true = exp.generating_weights
-    demos = expert_demonstrations(
-        nav,
-        w_true,
-        n_demonstrations=exp.n_demonstrations,
-        rationality=exp.expert_beta,
-        horizon=exp.horizon,
-        rng=np.random.default_rng(s_demo),
-    )
+    rng_demo = np.random.default_rng(s_demo)
+    demos = expert_demonstrations(nav, w_true, rng=rng_demo, **exp.expert_kwargs())
     t1 = time.perf_counter()
 
     def run_fit(jacobian: bool):
+        seed = np.random.default_rng(s_fit)
         fit = fit_trajectory_birl(
-            nav,
-            demos,
-            iterations=exp.iterations,
-            method=exp.method,
-            n_initial=exp.n_uniform,
-            beta=exp.beta,
-            prior=_prior(exp),
-            prior_scale=exp.prior_scale,
-            jacobian=jacobian,
-            random_seed=np.random.default_rng(s_fit),
+            nav, demos, prior=_prior(exp), jacobian=jacobian, random_seed=seed, **exp.fit_kwargs()
         )
         w = np.asarray(fit.w, dtype=np.float64)
         return fit, w, *policy_metrics(nav, w)
@@ -564,47 +425,7 @@ def run_navigation_experiment(exp: NavigationExperiment) -> NavigationResult:
     return result
 
 
-# --- model cards -----------------------------------------------------------------------
-#: Card tables and keys -> experiment fields (None: a key checked but not a field).
-CARD_TABLES: dict[str, dict[str, str | None]] = {
-    "world": {
-        "kind": None,
-        "scene": "scene",
-        "seed": "seed",
-        "crossing_pair": "crossing_pair",
-        "max_vertices": "max_vertices",
-        "n_initial": "n_initial",
-        "max_rounds": "max_rounds",
-        "connection_radius": "connection_radius",
-        "discount": "discount",
-    },
-    "behaviour": {"name": "behaviour", "time_cost": "time_cost"},
-    "demonstrations": {
-        "n_demonstrations": "n_demonstrations",
-        "expert": None,
-        "expert_beta": "expert_beta",
-        "horizon": "horizon",
-    },
-    "model": {
-        "likelihood": None,
-        "beta": "beta",
-        "prior": "prior",
-        "prior_scale": "prior_scale",
-    },
-    "fit": {
-        "method": "method",
-        "iterations": "iterations",
-        "n_uniform": "n_uniform",
-        "map_jacobian": "map_jacobian",
-    },
-    # where the picture goes: read (and checked) by pm_birl.experiments.cards.read_card, not a
-    # setting of the experiment
-    "output": {"png": None},
-}
-_REQUIRED = {("world", "kind"): "navigation", ("model", "likelihood"): "trajectory"}
-_EXPERTS = ("boltzmann", "optimal")
-
-
+# --- model cards ------------------------------------------------------------------------
 def experiment_from_tables(tables: Mapping[str, Any], *, source: str) -> NavigationExperiment:
     """Turn a parsed model card (TOML tables) into a :class:`NavigationExperiment`.
 
@@ -630,60 +451,8 @@ def experiment_from_tables(tables: Mapping[str, Any], *, source: str) -> Navigat
 
     Raises
     ------
-    pm_birl.experiments.cards.CardError
+    CardError
         For an unknown table or key, a missing required key, or a bad value, naming the
         file, ``table.key``, the value and what is allowed.
     """
-    from pm_birl.errors import CardError
-
-    def fail(where: str, value, allowed: str):
-        raise CardError(f"{source}: {where} = {value!r} is not allowed; expected {allowed}")
-
-    if not isinstance(tables, Mapping):
-        raise CardError(f"{source}: expected TOML tables, got {type(tables).__name__}")
-    for name, table in tables.items():
-        if name not in CARD_TABLES:
-            fail(f"[{name}]", table, f"the tables {['[' + t + ']' for t in CARD_TABLES]}")
-        if not isinstance(table, Mapping):
-            fail(f"[{name}]", table, "a table")
-        for key in table:
-            if key not in CARD_TABLES[name]:
-                fail(
-                    f"{name}.{key}", table[key], f"the keys of [{name}]: {list(CARD_TABLES[name])}"
-                )
-    for (t, k), want in _REQUIRED.items():
-        if k not in tables.get(t, {}):
-            raise CardError(f"{source}: {t}.{k} is required; expected {t}.{k} = {want!r}")
-        if tables[t][k] != want:
-            fail(f"{t}.{k}", tables[t][k], f"{want!r}")
-    kwargs: dict[str, Any] = {}
-    for t, keys in CARD_TABLES.items():
-        for k, field_name in keys.items():
-            if field_name is None or k not in tables.get(t, {}):
-                continue
-            value = tables[t][k]
-            chk = CHECKS[field_name]
-            if not chk.ok(value):
-                fail(f"{t}.{k}", value, chk.expected)
-            kwargs[field_name] = value
-    demo = tables.get("demonstrations", {})
-    expert = demo.get("expert", "boltzmann")
-    if expert not in _EXPERTS:
-        fail("demonstrations.expert", expert, f"one of {list(_EXPERTS)}")
-    if expert == "optimal":
-        if "expert_beta" in demo:
-            fail(
-                "demonstrations.expert_beta", demo["expert_beta"],
-                'no expert_beta with expert = "optimal" (the optimal expert has none)',
-            )  # fmt: skip
-        kwargs["expert_beta"] = None
-    try:
-        return NavigationExperiment(**kwargs)
-    except ParameterError as exc:  # consistency between fields (scene and behaviour, ...)
-        given = [
-            f"{t}.{k} = {tables[t][k]!r}"
-            for t, keys in CARD_TABLES.items()
-            for k, fld in keys.items()
-            if fld is not None and f"`{fld}`" in str(exc) and k in tables.get(t, {})
-        ]
-        raise CardError(f"{source}: {', '.join(given) or 'the card'}: {exc}") from exc
+    return NavigationExperiment.from_tables(tables, source=source)

@@ -9,7 +9,7 @@ from pm_birl.errors import ParameterError, PMBirlError
 from pm_birl.experiments import GridworldExperiment
 from pm_birl.experiments.cards import Card, CardError, dump_card, load_card, read_card
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "models" / "gridworld-boltzmann.toml"
 
 SMALL = """
@@ -155,8 +155,8 @@ def test_either_seed_sets_the_seed(tmp_path):
         ("[world]", 'title = "x"\n[world]', r'unknown top-level key title = "x"'),
         ("size = 4", "size = 4\n[world.extra]\na = 1", r"unknown key world\.extra = a table"),
         # wrong types
-        ("size = 4", 'size = "4"', r'world\.size = "4" \(a string\).*expected an int >= 2'),
-        ("size = 4", "size = 4.0", r"world\.size = 4\.0 \(a float\).*expected an int >= 2"),
+        ("size = 4", 'size = "4"', r'world\.size = "4" \(a string\).*expected an integer >= 2'),
+        ("size = 4", "size = 4.0", r"world\.size = 4\.0 \(a float\).*expected an integer >= 2"),
         ("slip = 0", "slip = true", r"world\.slip = true \(a boolean\).*\[0, 1\)"),
         ("draws = 100", "draws = [100]", r"sampler\.draws = \[100\] \(an array\)"),
         ("weights = [1, -0.5]", 'weights = [1, "a"]', r'truth\.weights\[1\] = "a"'),
@@ -167,7 +167,7 @@ def test_either_seed_sets_the_seed(tmp_path):
         ("coverage = 0.75", "coverage = 0", r"demonstrations\.coverage = 0 .*\(0, 1\]"),
         ("beta = 4.0", "beta = -1.0", r"model\.beta = -1\.0.*> 0"),
         ("beta = 4.0", "beta = nan", r"model\.beta = nan.*finite"),
-        ("chains = 2", "chains = 0", r"sampler\.chains = 0.*int >= 1"),
+        ("chains = 2", "chains = 0", r"sampler\.chains = 0.*integer >= 1"),
         # unsupported choices
         (
             'kind = "gridworld"',
@@ -194,7 +194,7 @@ def test_either_seed_sets_the_seed(tmp_path):
             "coverage = 0.75\nn_trajectories = 2\nhorizon = 3",
             r"coverage.*n_traj",
         ),
-        ("coverage = 0.75", "n_trajectories = 2", r"n_trajectories = 2 needs .*horizon"),
+        ("coverage = 0.75", "n_trajectories = 2", r"n_trajectories = 2.*needs .*horizon"),
         ("coverage = 0.75", "coverage = 0.5\nhorizon = 3", r"demonstrations\.horizon = 3"),
         ("random_seed = 3", "random_seed = 4", r"sampler\.random_seed = 4 differs from world"),
         ("weights = [1, -0.5]", "weights = [1, -0.5, 2]", r"truth\.weights.*n_features = 2"),
@@ -275,7 +275,7 @@ def test_preference_card_reads_its_design(tmp_path):
     ("extra", "pattern"),
     [
         ('[fit]\nmethod = "gibbs"\n', r"fit\.method = \"gibbs\".*one of \['nuts'"),
-        ("[fit]\niterations = 0\n", r"fit\.iterations = 0 .*int >= 1"),
+        ("[fit]\niterations = 0\n", r"fit\.iterations = 0 .*integer >= 1"),
         ("[fit]\noptions = {delta = [1, 2]}\n", r"fit\.options = \{\.\.\.\} \(a table\)"),
         ("[fit]\nmystery = 1\n", r"unknown key fit\.mystery"),
     ],

@@ -3,7 +3,6 @@
 import json
 import math
 import tomllib
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +17,7 @@ from pm_birl.experiments.navigation import (
 )
 from pm_birl.testing import branching_graph
 
-MODELS = Path(__file__).resolve().parents[3] / "models"
+MODELS = Path(__file__).resolve().parents[2] / "models"
 CASES = (
     ("polite", "lobby"),
     ("sociable", "lobby"),
@@ -98,15 +97,15 @@ def _tables():
     [
         (lambda t: t.update(sampler={"draws": 1}), r"\[sampler\]"),
         (lambda t: t["world"].update(size=8), "world.size = 8"),
-        (lambda t: t["world"].update(kind="gridworld"), "world.kind = 'gridworld'"),
-        (lambda t: t["world"].pop("kind"), "world.kind is required"),
-        (lambda t: t["model"].update(likelihood="boltzmann"), "model.likelihood = 'boltzmann'"),
+        (lambda t: t["world"].update(kind="gridworld"), 'world.kind = "gridworld"'),
+        (lambda t: t["world"].pop("kind"), "world.kind is missing"),
+        (lambda t: t["model"].update(likelihood="boltzmann"), 'model.likelihood = "boltzmann"'),
         (lambda t: t["world"].update(max_vertices=1000), r"world.max_vertices = 1000.*\[3, 300\]"),
-        (lambda t: t["behaviour"].update(name="shy"), "behaviour.name = 'shy'"),
+        (lambda t: t["behaviour"].update(name="shy"), 'behaviour.name = "shy"'),
         (lambda t: t["fit"].update(iterations=2.0), "fit.iterations = 2.0"),
-        (lambda t: t["demonstrations"].update(expert="human"), "demonstrations.expert = 'human'"),
+        (lambda t: t["demonstrations"].update(expert="human"), 'demonstrations.expert = "human"'),
         (lambda t: t["demonstrations"].update(expert="optimal"), "demonstrations.expert_beta"),
-        (lambda t: t["world"].update(scene="corridor"), "behaviour.name = 'polite'"),
+        (lambda t: t["world"].update(scene="corridor"), 'behaviour.name = "polite"'),
     ],
 )
 def test_bad_cards_raise_card_error(edit, match):
@@ -189,7 +188,7 @@ def test_result_to_dict_and_plot(small_result, tmp_path):
 def test_same_seed_same_result(small_result):
     again = run_navigation_experiment(small_result.experiment)
     np.testing.assert_allclose(again.w_learned, small_result.w_learned)
-    other = run_navigation_experiment(replace(small_result.experiment, seed=1))
+    other = run_navigation_experiment(small_result.experiment.replace(seed=1))
     assert other.graph.n_states != small_result.graph.n_states or not np.allclose(
         other.graph.poses, small_result.graph.poses
     )
