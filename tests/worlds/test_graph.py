@@ -1,7 +1,5 @@
 """ControllerGraph: compiling networkx graphs and arrays to CompiledMDP."""
 
-import time
-
 import networkx as nx
 import numpy as np
 import pytest
@@ -297,7 +295,8 @@ def test_lazy_graph_has_the_right_edges_and_rebuilds_the_same_mdp():
     np.testing.assert_array_equal(again.mdp.features[live], world.mdp.features[live])
 
 
-def test_from_arrays_large_world_is_fast():
+def test_from_arrays_large_world_builds_no_graph():
+    # its speed target (under 10 s) is in benchmarks/bench_worlds.py
     S, A, m = 100_000, 10, 3
     rng = np.random.default_rng(0)
     rows = np.repeat(np.arange(S * A), m)
@@ -305,12 +304,9 @@ def test_from_arrays_large_world_is_fast():
     vals = np.full(S * A * m, 1.0 / m)
     T = sp.csr_array((vals, (rows, cols)), shape=(S * A, S))
     feats = rng.normal(size=(S, 2))
-    t0 = time.perf_counter()
     world = ControllerGraph.from_arrays(T, feats, 0.9)
-    elapsed = time.perf_counter() - t0
     assert world.n_states == S and world.n_actions == A and world.mdp.nnz == S * A * m
     assert world._graph is None
-    assert elapsed < 10.0, f"from_arrays took {elapsed:.2f} s for {S} x {A}"
 
 
 def test_from_arrays_errors():

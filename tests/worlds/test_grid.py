@@ -1,7 +1,5 @@
 """GridWorld: moves, slips, walls, cell types, lazy graph, planning."""
 
-import time
-
 import networkx as nx
 import numpy as np
 import pytest
@@ -154,18 +152,6 @@ def test_lazy_graph_edges_attributes_and_round_trip():
             getattr(again.mdp, attr), getattr(world.mdp, attr), err_msg=attr
         )
     np.testing.assert_array_equal(again.mdp.features[:8], world.mdp.features[:8])
-
-
-def test_construction_is_fast():
-    GridWorld()
-    best = min(_timed(GridWorld) for _ in range(5))
-    assert best < 0.05, f"an 8x8 GridWorld took {best * 1e3:.1f} ms to construct"
-
-
-def _timed(f):
-    t0 = time.perf_counter()
-    f()
-    return time.perf_counter() - t0
 
 
 def test_optimal_policy_points_toward_the_one_rewarding_cell():

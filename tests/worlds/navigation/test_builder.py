@@ -2,7 +2,6 @@
 paths and rollouts, on a test-double scene and on the lobby / corridor / airport presets."""
 
 import math
-import time
 
 import matplotlib
 
@@ -247,17 +246,14 @@ def test_presets_build_a_small_reachable_graph(preset):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", [lobby, corridor, airport])
-def test_presets_default_build_is_small_and_fast(preset):
-    scene = preset(rng=0)
-    t0 = time.perf_counter()
-    nav = build_navigation_graph(scene, rng=0)
-    build = time.perf_counter() - t0
+def test_presets_default_build_is_small(preset):
+    # its speed target (under 120 s) is in benchmarks/bench_worlds.py --builds
+    nav = build_navigation_graph(preset(rng=0), rng=0)
     assert 100 <= nav.n_states <= 300
     w = np.zeros(len(nav.feature_names))
     w[nav.feature_names.index("time")] = -1.0
     verts, _ = nav.vertex_path(optimal_policy(nav, w))
     assert verts[-1] == nav.goal_vertex
-    assert build < 120.0
 
 
 def test_rollout_is_the_one_rollout_loop(nav):
