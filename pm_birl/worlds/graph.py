@@ -198,9 +198,10 @@ class ControllerGraph:
         Raises
         ------
         WorldError
-            For non-finite or out-of-range entries, rows not summing to 1, shape
-            mismatches, a non-terminal state without available action, or an
-            ``action_mask`` that disagrees with the rows.
+            For transitions or features of the wrong form or of shapes that disagree;
+            then, from :class:`CompiledMDP` (the one validation of the arrays), for
+            non-finite or negative entries, rows not summing to 1, a non-terminal state
+            without available action, or an ``action_mask`` that disagrees with the rows.
         """
         mdp, vertex_features = compile_arrays(
             transitions,

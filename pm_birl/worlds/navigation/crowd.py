@@ -37,7 +37,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from pm_birl._validation import check_int, check_positive, check_probability
+from pm_birl._validation import check_int, check_positive, check_probability, check_real
 from pm_birl.errors import WorldError
 
 __all__ = [
@@ -223,8 +223,7 @@ def crowd_trajectory(
     positions, velocities : ndarray, shape (n_steps + 1, P, 2)
         Row 0 is the initial state.
     """
-    if not (math.isfinite(step) and step > 0):
-        raise WorldError(f"`step` must be a finite number of seconds > 0, got {step!r}")
+    step = check_real("step", step, lower=0, strict=True, error=WorldError)  # seconds
     n_steps = check_int("n_steps", n_steps, lower=0, error=WorldError)
     n_people = positions.shape[0]
     out_pos = np.empty((n_steps + 1, n_people, 2))
@@ -277,8 +276,7 @@ def simulate_crowd(
     -------
     positions, velocities : ndarray, shape (P, 2)
     """
-    if not (math.isfinite(duration) and duration >= 0):
-        raise WorldError(f"`duration` must be a finite number of seconds >= 0, got {duration!r}")
+    duration = check_real("duration", duration, lower=0, error=WorldError)  # seconds
     if duration == 0:
         return np.array(positions, dtype=np.float64), np.array(velocities, dtype=np.float64)
     n_steps = max(1, math.ceil(duration / model.dt - 1e-9))
