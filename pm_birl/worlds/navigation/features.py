@@ -222,10 +222,8 @@ def social_disturbance(
     ----------
     xy : ndarray, shape (..., T, 2)
         Robot positions (m).
-    positions : ndarray, shape (T, P, 2) or (1, P, 2)
-        People's positions.
-    headings, speeds : ndarray, shape (T, P) or (1, P)
-        People's headings (rad) and speeds (m/s).
+    positions, headings, speeds : ndarray, shapes (T, P, 2), (T, P), (T, P) or with T = 1
+        People's positions (m), headings (rad) and speeds (m/s).
     params : FeatureParameters
         The personal-space scales.
 
