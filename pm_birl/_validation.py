@@ -8,9 +8,6 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -28,7 +25,6 @@ __all__ = [
     "check_real",
     "is_int",
     "is_real",
-    "Field",
     "check_weights",
 ]
 
@@ -117,31 +113,6 @@ def is_int(value) -> bool:
 def is_real(value) -> bool:
     """Whether ``value`` is a finite real number (Python or NumPy), booleans excluded."""
     return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
-
-
-@dataclass(frozen=True)
-class Field:
-    """How one setting of a frozen configuration is checked and normalised.
-
-    ``ok(value)`` says whether the value is allowed, ``convert`` normalises it, and
-    ``expected`` is the allowed form as the error message states it. With ``optional``,
-    None is allowed and kept.
-    """
-
-    expected: str
-    ok: Callable[[Any], bool]
-    convert: Callable[[Any], Any]
-    optional: bool = False
-
-    def __call__(self, name: str, value, *, owner: str | None = None):
-        """``value`` checked and converted; a :class:`ParameterError` names ``name``
-        (after ``owner``, the configuration's class name, when given)."""
-        if value is None and self.optional:
-            return None
-        if not self.ok(value):
-            where = f"{owner} `{name}`" if owner else f"`{name}`"
-            raise ParameterError(f"{where} must be {self.expected}, got {value!r}")
-        return self.convert(value)
 
 
 def check_weights(name: str, w, feature_names) -> np.ndarray:
