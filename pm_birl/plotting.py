@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import xarray as xr
 
-from pm_birl._validation import as_finite_float_array
+from pm_birl._validation import as_finite_float_array, as_index_array
 from pm_birl.errors import ParameterError
 from pm_birl.worlds.grid import GridWorld
 
@@ -136,13 +136,7 @@ def plot_policy(world: GridWorld, policy, *, ax: Axes | None = None, color: str 
                 f"a deterministic `policy` must be an int array of shape (S,) = ({S},), "
                 f"got {arr.dtype} array of shape {arr.shape}"
             )
-        bad = (arr < 0) | (arr >= A)
-        if bad.any():
-            s = int(np.flatnonzero(bad)[0])
-            raise ParameterError(
-                f"`policy`[{s}] = {int(arr[s])} is not an action: expected 0 <= a < {A}"
-            )
-        actions = arr.astype(np.int64)
+        actions = as_index_array("policy", arr, upper=A, error=ParameterError, what="action")
     else:
         raise ParameterError(
             f"`policy` must have shape (S,) = ({S},) or (S, A) = {(S, A)}, got {arr.shape}"

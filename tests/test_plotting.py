@@ -65,7 +65,9 @@ def test_plot_policy_arrows_follow_the_actions(world):
 def test_plot_policy_bad_input(world):
     with pytest.raises(ParameterError, match=r"shape \(S,\) = \(16,\)"):
         plot_policy(world, np.zeros(5, dtype=int))
-    with pytest.raises(ParameterError, match=r"`policy`\[2\] = 4 is not an action"):
+    with pytest.raises(
+        ParameterError, match=r"`policy`\[2\] = 4 is out of range: expected 0 <= action < 4"
+    ):
         plot_policy(world, np.array([0, 0, 4] + [0] * 13))
     with pytest.raises(ParameterError, match=r"\(S, A\) = \(16, 4\)"):
         plot_policy(world, np.ones((16, 3)))

@@ -67,6 +67,15 @@ def _action_coords(world, n_actions: int) -> list:
     return list(range(n_actions))
 
 
+def _world_coords(world, mdp) -> dict:
+    """The ``feature``, ``state`` and ``action`` coords of a model built on ``world``."""
+    return {
+        "feature": list(mdp.feature_names),
+        "state": np.arange(mdp.n_states),
+        "action": _action_coords(world, mdp.n_actions),
+    }
+
+
 def boltzmann_model(
     world,
     demos: Demonstrations,
@@ -125,12 +134,7 @@ def boltzmann_model(
             "build one with pm_birl.Demonstrations(states, actions) or pm_birl.demonstrate(...)"
         )
     demos.check(mdp)
-    coords = {
-        "feature": list(mdp.feature_names),
-        "state": np.arange(mdp.n_states),
-        "action": _action_coords(world, mdp.n_actions),
-        "demo": np.arange(len(demos)),
-    }
+    coords = {**_world_coords(world, mdp), "demo": np.arange(len(demos))}
     with pm.Model(coords=coords) as model:
         tensors = world_data(mdp)
         demo_state = pm.Data("demo_state", demos.states, dims="demo")

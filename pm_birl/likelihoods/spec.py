@@ -9,8 +9,8 @@ through ``pm.set_data``, ``pm.do``, ``pm.observe``, ``model.copy()`` and
 * the data arrays are the current values of the model's ``pm.Data`` (``demo_state``, ...);
 * the world is rebuilt from the world's ``pm.Data`` (``features``, ``transition_*``,
   ``action_mask``, ``terminal``) whenever they differ from the world the model was built on;
-* ``beta`` is ``None`` while ``"beta"`` is a free variable, and the intervention's value
-  after ``pm.do(model, {"beta": value})``;
+* ``beta`` is ``None`` while ``"beta"`` is a free variable, and the given value after
+  ``pm.do(model, {"beta": value})`` or ``pm.observe(model, {"beta": value})``;
 * the prior is ``None`` once ``w`` (or ``w_raw``) is no longer a free variable.
 
 What the graph cannot say (the likelihood kind, the prior's name and scale, a fixed
@@ -228,8 +228,14 @@ def model_spec(model: pm.Model, *, likelihood: str | tuple[str, ...] | None = No
 
 
 def _value(model: pm.Model, name: str) -> np.ndarray | None:
-    """Current value of the data (or constant) ``name`` of ``model``; ``None`` if it has none."""
+    """Current value of the data, constant or observed variable ``name`` of ``model``.
+
+    ``None`` where ``name`` is not a variable of ``model`` or has no fixed value (a free
+    variable, a deterministic).
+    """
     var = model.named_vars.get(name)
+    if var is not None and var in model.observed_RVs:
+        var = model.rvs_to_values[var]  # pm.observe(model, {name: value})
     if isinstance(var, SharedVariable):
         return var.get_value(borrow=True)
     if isinstance(var, Constant):
@@ -240,7 +246,7 @@ def _value(model: pm.Model, name: str) -> np.ndarray | None:
 def _beta(model: pm.Model, fixed: float | None, free: set[str]) -> float | None:
     if "beta" in free:
         return None
-    value = _value(model, "beta")  # pm.do(model, {"beta": value}) makes it data
+    value = _value(model, "beta")  # after pm.do or pm.observe of "beta"
     if value is not None and np.ndim(value) == 0:
         return float(value)
     return fixed

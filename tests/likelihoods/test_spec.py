@@ -140,5 +140,5 @@ def test_the_spec_follows_pm_observe(world, demo_pair):
     model = pm_birl.boltzmann_model(world, demos, beta=pm.Gamma.dist(2.0, 0.5))
     observed = pm.observe(model, {"beta": 4.0})
     spec = model_spec(observed)
-    assert spec.world is world.mdp and spec.prior == "normal"
+    assert spec.world is world.mdp and spec.prior == "normal" and spec.beta == 4.0
     np.testing.assert_array_equal(spec.data["demo_action"], demos.actions)
