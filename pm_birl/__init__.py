@@ -38,10 +38,10 @@ _LAZY_NAMES = {
     "optimal_policy": "pm_birl.planning",
     "optimal_q": "pm_birl.planning",
     "Demonstrations": "pm_birl.data.demonstrations",
-    "demonstrate": "pm_birl.data.demonstrations",
+    "demonstrate": "pm_birl.data.rollouts",
     "Preferences": "pm_birl.data.preferences",
     "rank_by_return": "pm_birl.data.preferences",
-    "rollouts": "pm_birl.data.preferences",
+    "rollouts": "pm_birl.data.rollouts",
     "boltzmann_model": "pm_birl.likelihoods",
     "preference_model": "pm_birl.likelihoods",
     "trajectory_model": "pm_birl.likelihoods",
@@ -87,8 +87,9 @@ def __dir__() -> list[str]:
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from pm_birl import data, experiments, metrics, planning, plotting, testing, worlds
-    from pm_birl.data.demonstrations import Demonstrations, demonstrate
-    from pm_birl.data.preferences import Preferences, rank_by_return, rollouts
+    from pm_birl.data.demonstrations import Demonstrations
+    from pm_birl.data.preferences import Preferences, rank_by_return
+    from pm_birl.data.rollouts import demonstrate, rollouts
     from pm_birl.diagnostics import Diagnosis, diagnose
     from pm_birl.fitting.avril import avril
     from pm_birl.fitting.fit import fit

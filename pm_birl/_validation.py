@@ -20,6 +20,7 @@ __all__ = [
     "check_positive",
     "check_fraction",
     "check_int",
+    "check_stochastic_policy",
     "check_seed",
     "check_probability",
     "check_real",
@@ -127,10 +128,20 @@ def check_weights(name: str, w, feature_names) -> np.ndarray:
     return w
 
 
-def check_int(name: str, value, *, lower: int, error: type[PMBirlError] = ParameterError) -> int:
-    """Return ``value`` as an int, refusing anything that is not an integer ``>= lower``."""
+def check_int(
+    name: str,
+    value,
+    *,
+    lower: int,
+    error: type[PMBirlError] = ParameterError,
+    noun: str = "int",
+) -> int:
+    """Return ``value`` as an int, refusing anything that is not an integer ``>= lower``.
+
+    The message reads "`name` must be an <noun> >= lower".
+    """
     if not is_int(value) or value < lower:
-        raise error(f"`{name}` must be an int >= {lower}, got {value!r}")
+        raise error(f"`{name}` must be an {noun} >= {lower}, got {value!r}")
     return int(value)
 
 
@@ -192,6 +203,57 @@ def check_probability(
     if not (0.0 <= v <= 1.0) or (open_low and v == 0.0) or (open_high and v == 1.0):
         raise error(f"`{name}` must lie in {form}, got {value!r}")
     return v
+
+
+#: A row of a stochastic policy sums to one within this absolute tolerance.
+POLICY_SUM_TOL = 1e-9
+
+
+def check_stochastic_policy(
+    name: str,
+    value,
+    *,
+    action_mask: np.ndarray,
+    terminal: np.ndarray,
+    error: type[PMBirlError] = ParameterError,
+) -> np.ndarray:
+    """Return ``value`` as a stochastic policy: a float64 ``(S, A)`` array, a fresh copy.
+
+    ``value[s, a]`` is the probability of action slot ``a`` in state ``s``; ``action_mask``
+    (bool, ``(S, A)``) marks the available actions and ``terminal`` (bool, ``(S,)``) the
+    states whose rows are ignored. Every entry must be finite and ``>= 0``; each
+    non-terminal row puts no mass on an unavailable action and sums to 1 within
+    :data:`POLICY_SUM_TOL`. The copy has the rows of terminal states set to 0.
+    """
+    S, A = action_mask.shape
+    probs = as_finite_float_array(name, value, ndim=2, error=error)
+    if probs.shape != (S, A):
+        raise error(f"a stochastic `{name}` must have shape (S, A) = {(S, A)}, got {probs.shape}")
+    if (probs < 0).any():
+        s, a = _first_index(probs < 0)
+        raise error(
+            f"stochastic `{name}`[{s}, {a}] = {probs[s, a]} is negative: probabilities "
+            "must be >= 0"
+        )
+    live = ~np.asarray(terminal, dtype=bool)
+    off = (probs > 0) & ~action_mask & live[:, None]
+    if off.any():
+        s, a = _first_index(off)
+        raise error(
+            f"stochastic `{name}`[{s}, {a}] = {probs[s, a]} puts mass on action {a}, which is "
+            f"not available in state {s} (unavailable actions have probability 0)"
+        )
+    sums = probs.sum(axis=1)
+    bad = live & (np.abs(sums - 1.0) > POLICY_SUM_TOL)
+    if bad.any():
+        s = int(np.flatnonzero(bad)[0])
+        raise error(
+            f"stochastic `{name}`[{s}] sums to {float(sums[s]):.12g}, expected 1 (rows of "
+            "non-terminal states are probabilities over the available actions)"
+        )
+    probs = probs.copy()
+    probs[~live] = 0.0
+    return probs
 
 
 def check_fraction(name: str, value, *, error: type[PMBirlError] = ParameterError) -> float:

@@ -1,24 +1,26 @@
-"""Demonstrations: state-action pairs, grouped in trajectories, and a simulator that draws them.
+"""Demonstrations: state-action pairs, grouped in trajectories, validated once against a world.
 
 A demonstration is a pair ``(s, a)``: the expert took action slot ``a`` in state ``s``.
 Pairs carry a trajectory id; pairs drawn by state coverage are each their own trajectory.
+The simulators that draw them (:func:`~pm_birl.demonstrate`, :func:`~pm_birl.rollouts`)
+are in :mod:`pm_birl.data.rollouts`.
 """
 
 from __future__ import annotations
 
-import numbers
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import xarray as xr
 
-from pm_birl._validation import as_index_array, check_fraction, check_positive
+from pm_birl._validation import as_index_array, is_real
+from pm_birl.data.validation import check_edges, check_pairs
 from pm_birl.errors import DemonstrationError, ParameterError
 from pm_birl.mdp import CompiledMDP
-from pm_birl.planning import as_mdp, boltzmann_policy, optimal_q
+from pm_birl.planning import as_mdp
 
-__all__ = ["Demonstrations", "demonstrate"]
+__all__ = ["Demonstrations", "check_trajectories"]
 
 _INT_MAX = np.iinfo(np.int64).max
 
@@ -83,6 +85,9 @@ class Demonstrations:
             arr = np.array(arr, dtype=np.int64)
             arr.setflags(write=False)
             set_(self, name, arr)
+        # the compiled worlds these pairs were validated against (see check())
+        set_(self, "_checked", None)
+        set_(self, "_edges_checked", None)
 
     @classmethod
     def from_trajectories(
@@ -113,38 +118,32 @@ class Demonstrations:
         return int(np.unique(self.trajectory).size)
 
     def check(self, world) -> Demonstrations:
-        """Validate the pairs against ``world`` (a world or CompiledMDP) and return ``self``."""
+        """Validate the pairs against ``world`` (a world or CompiledMDP) and return ``self``.
+
+        Every pair must fit (:func:`pm_birl.data.validation.check_pairs`): state and action
+        in range, the state not terminal, the action available in it. The check runs once
+        per compiled world: the pairs are immutable, so checking them again against the
+        same :class:`~pm_birl.mdp.CompiledMDP` returns at once.
+
+        Raises
+        ------
+        DemonstrationError
+            Naming the first pair that does not fit, its value and the expected form.
+        """
         mdp: CompiledMDP = as_mdp(world)
-        S, A = mdp.n_states, mdp.n_actions
-        bad = self.states >= S
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise DemonstrationError(
-                f"`states`[{i}] = {int(self.states[i])} is out of range: "
-                f"the world has {S} states (0 <= s < {S})"
-            )
-        bad = self.actions >= A
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise DemonstrationError(
-                f"`actions`[{i}] = {int(self.actions[i])} is out of range: "
-                f"the world has {A} action slots (0 <= a < {A})"
-            )
-        term = mdp.terminal[self.states]
-        if term.any():
-            i = int(np.flatnonzero(term)[0])
-            raise DemonstrationError(
-                f"pair {i} demonstrates an action in terminal state {int(self.states[i])}, "
-                "where the episode has ended"
-            )
-        avail = mdp.action_mask[self.states, self.actions]
-        if not avail.all():
-            i = int(np.flatnonzero(~avail)[0])
-            raise DemonstrationError(
-                f"pair {i}: action {int(self.actions[i])} is not available in state "
-                f"{int(self.states[i])} "
-                f"(available: {np.flatnonzero(mdp.action_mask[self.states[i]]).tolist()})"
-            )
+        if self._checked is not mdp:
+            check_pairs(mdp, self.states, self.actions)
+            object.__setattr__(self, "_checked", mdp)
+        return self
+
+    def _mark_valid(self, mdp: CompiledMDP, *, edges: bool) -> Demonstrations:
+        """Record that the pairs fit ``mdp`` (and, with ``edges``, follow its transitions).
+
+        For the simulators, whose trajectories are valid by construction.
+        """
+        object.__setattr__(self, "_checked", mdp)
+        if edges:
+            object.__setattr__(self, "_edges_checked", mdp)
         return self
 
     @property
@@ -227,7 +226,7 @@ def _count_discount(discount) -> float:
     """``discount`` of :meth:`Demonstrations.feature_counts` as a float in ``(0, 1]``."""
     if discount is None:
         return 1.0
-    if isinstance(discount, bool) or not isinstance(discount, numbers.Real):
+    if not is_real(discount):
         raise ParameterError(f"`discount` must be None or a number in (0, 1], got {discount!r}")
     d = float(discount)
     if not (0.0 < d <= 1.0):
@@ -235,107 +234,47 @@ def _count_discount(discount) -> float:
     return d
 
 
-def _choose_action(rng: np.random.Generator, Q_row, mask_row, beta) -> int:
-    if beta is None:
-        q = np.where(mask_row, Q_row, -np.inf)
-        return int(np.argmax(q))
-    p = boltzmann_policy(Q_row[None, :], beta, mask_row[None, :])[0]
-    return int(rng.choice(p.shape[0], p=p))
+def check_trajectories(world, trajectories, *, name: str = "trajectories") -> Demonstrations:
+    """Validate trajectories against ``world``, including that they follow its edges.
 
-
-def demonstrate(
-    world,
-    w,
-    *,
-    coverage: float | None = None,
-    beta: float | None = None,
-    n_trajectories: int | None = None,
-    horizon: int | None = None,
-    rng: np.random.Generator | int | None = None,
-) -> Demonstrations:
-    """Draw demonstrations from the optimal (``beta=None``) or Boltzmann policy of ``w``.
-
-    Two designs:
-
-    * **state coverage** (default): a random ``coverage`` fraction of the non-terminal
-      states (at least one), each with one demonstrated action; the survey's 25/50/75/100%
-      coverage;
-    * **trajectories** (``n_trajectories`` given): rollouts of ``horizon`` steps from
-      start states drawn uniformly from the world's ``start_states``, through the world's
-      stochastic transitions, ending early at terminal states.
+    The pairs of one trajectory are those with the same trajectory id, in the order they
+    appear in the arrays. Consecutive pairs ``(s_t, a_t), (s_{t+1}, a_{t+1})`` of one
+    trajectory must be connected: ``s_{t+1}`` must be a successor of ``(s_t, a_t)`` with a
+    positive probability (an entry of CSR row ``s_t * A + a_t``). Like
+    :meth:`Demonstrations.check`, the check runs once per compiled world.
 
     Parameters
     ----------
     world : world or CompiledMDP
-    w : array_like, shape (K,)
-        True reward weights.
-    coverage : float, optional
-        Fraction of non-terminal states that carry a demonstrated action, in ``(0, 1]``;
-        1.0 (every non-terminal state) by default. Not allowed with ``n_trajectories``.
-    beta : float, optional
-        Rationality of a Boltzmann expert, ``P(a | s) ∝ exp(beta Q*(s, a))``; ``None`` for
-        the optimal (greedy) expert.
-    n_trajectories : int, optional
-        Number of rollouts; selects the trajectory design.
-    horizon : int, optional
-        Steps per rollout (required with ``n_trajectories``).
-    rng : Generator or int, optional
+    trajectories : Demonstrations
+        With trajectory ids.
+    name : str
+        The argument's name, for error messages.
 
     Returns
     -------
     Demonstrations
+        ``trajectories`` itself.
+
+    Raises
+    ------
+    DemonstrationError
+        If ``trajectories`` is not a :class:`~pm_birl.Demonstrations`, a state or action is
+        out of range or unavailable, a pair lies in a terminal state, or a trajectory leaves
+        the graph.
     """
-    mdp = as_mdp(world)
-    rng = np.random.default_rng(rng)
-    if coverage is not None:
-        coverage = check_fraction("coverage", coverage)
-    if beta is not None:
-        beta = check_positive("beta", beta)
-    Q = optimal_q(mdp, w)
-    live = np.flatnonzero(~mdp.terminal)
-    if n_trajectories is None:
-        if horizon is not None:
-            raise ParameterError("`horizon` applies to trajectories: give `n_trajectories` too")
-        n = max(1, int(round((1.0 if coverage is None else coverage) * live.size)))
-        states = np.sort(rng.choice(live, size=n, replace=False))
-        actions = np.array([_choose_action(rng, Q[s], mdp.action_mask[s], beta) for s in states])
-        return Demonstrations(states.astype(np.int64), actions.astype(np.int64))
-    if coverage is not None:
-        raise ParameterError(
-            "`coverage` applies to state-coverage demonstrations; "
-            "do not combine it with `n_trajectories`"
-        )
-    if (
-        isinstance(n_trajectories, bool)
-        or not isinstance(n_trajectories, (int, np.integer))
-        or n_trajectories < 1
-    ):
-        raise ParameterError(f"`n_trajectories` must be an integer >= 1, got {n_trajectories!r}")
-    if (
-        horizon is None
-        or isinstance(horizon, bool)
-        or not isinstance(horizon, (int, np.integer))
-        or horizon < 1
-    ):
-        raise ParameterError(
-            f"`horizon` must be an integer >= 1 with `n_trajectories`, got {horizon!r}"
-        )
-    A = mdp.n_actions
-    states, actions, ids = [], [], []
-    for i in range(int(n_trajectories)):
-        s = int(rng.choice(mdp.start_states))
-        for _ in range(int(horizon)):
-            if mdp.terminal[s]:
-                break
-            a = _choose_action(rng, Q[s], mdp.action_mask[s], beta)
-            states.append(s)
-            actions.append(a)
-            ids.append(i)
-            lo, hi = mdp.indptr[s * A + a], mdp.indptr[s * A + a + 1]
-            s = int(rng.choice(mdp.indices[lo:hi], p=mdp.probs[lo:hi] / mdp.probs[lo:hi].sum()))
-    if not states:
+    mdp: CompiledMDP = as_mdp(world)
+    if not isinstance(trajectories, Demonstrations):
         raise DemonstrationError(
-            "every rollout started in a terminal state: no pairs were demonstrated"
+            f"`{name}` must be pm_birl.Demonstrations with trajectory ids, got "
+            f"{type(trajectories).__name__}; build one with "
+            "pm_birl.Demonstrations.from_trajectories([[(s, a), ...], ...])"
         )
-    return Demonstrations(np.array(states, dtype=np.int64), np.array(actions, dtype=np.int64),
-                          np.array(ids, dtype=np.int64))  # fmt: skip
+    if trajectories._edges_checked is mdp:
+        return trajectories
+    try:
+        trajectories.check(mdp)
+    except DemonstrationError as exc:
+        raise DemonstrationError(f"`{name}`: {exc}") from exc
+    check_edges(mdp, trajectories.states, trajectories.actions, trajectories.trajectory, name=name)
+    return trajectories._mark_valid(mdp, edges=True)

@@ -15,7 +15,6 @@ objective and its gradient are compiled once and reused by every iteration.
 from __future__ import annotations
 
 import logging
-import numbers
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -26,19 +25,16 @@ import pytensor
 import scipy.optimize
 import xarray as xr
 
-from pm_birl._validation import check_positive
-from pm_birl.data.demonstrations import Demonstrations
+from pm_birl._validation import check_int, check_positive
+from pm_birl.data.demonstrations import Demonstrations, check_trajectories
+from pm_birl.data.rollouts import _simulated, _weight_policies, sample_trajectories
+from pm_birl.data.validation import check_starts
 from pm_birl.errors import DemonstrationError, ParameterError
 from pm_birl.fitting.fit import fit
 from pm_birl.likelihoods.spec import model_spec
-from pm_birl.likelihoods.trajectory import (
-    _log_likelihood_at,
-    check_trajectories,
-    set_generated,
-    trajectory_model,
-)
+from pm_birl.likelihoods.trajectory import _log_likelihood_at, set_generated, trajectory_model
 from pm_birl.mdp import CompiledMDP
-from pm_birl.planning import as_mdp, boltzmann_policy, optimal_q, uniform_policy
+from pm_birl.planning import as_mdp, optimal_q, uniform_policy
 
 __all__ = ["METHODS", "TrajectoryFit", "fit_trajectory_birl", "sample_trajectories"]
 
@@ -52,129 +48,22 @@ _MAP_OPTIONS = ("maxiter", "ftol", "gtol", "maxcor")
 
 # --- rollouts ------------------------------------------------------------------------------
 def _check_int(name: str, value, *, lower: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lower:
-        raise ParameterError(f"`{name}` must be an integer >= {lower}, got {value!r}")
-    return int(value)
+    return check_int(name, value, lower=lower, noun="integer")
 
 
-def sample_trajectories(
-    world,
-    policy,
-    *,
-    n_trajectories: int,
-    horizon: int,
-    start_states=None,
-    rng: np.random.Generator | int | None = None,
-    first_id: int = 0,
-) -> Demonstrations:
-    """Roll out a stochastic policy through the world's transitions.
-
-    Parameters
-    ----------
-    world : world or CompiledMDP
-    policy : array_like, shape (S, A)
-        ``policy[s, a]``: probability of action slot ``a`` in state ``s``; each
-        non-terminal row sums to 1 over the available actions only.
-    n_trajectories : int
-        Number of rollouts, >= 1.
-    horizon : int
-        Steps per rollout, >= 1; a rollout ends early on reaching a terminal state.
-    start_states : array_like of int, optional
-        Each rollout starts from a state drawn uniformly from these (non-terminal states);
-        ``mdp.start_states`` by default.
-    rng : Generator or int, optional
-    first_id : int
-        Trajectory id of the first rollout; the others follow consecutively.
-
-    Returns
-    -------
-    Demonstrations
-        Trajectory ids ``first_id .. first_id + n_trajectories - 1``.
-
-    Raises
-    ------
-    ParameterError
-        For a bad count or horizon, or a policy of the wrong shape, with negative or
-        non-finite entries, mass on unavailable actions, or rows that do not sum to 1.
-    DemonstrationError
-        For a start state that is out of range or terminal.
-    """
-    mdp: CompiledMDP = as_mdp(world)
-    S, A = mdp.n_states, mdp.n_actions
-    n = _check_int("n_trajectories", n_trajectories, lower=1)
-    horizon = _check_int("horizon", horizon, lower=1)
-    first_id = _check_int("first_id", first_id, lower=0)
-    rng = np.random.default_rng(rng)
-    pol = np.asarray(policy, dtype=np.float64)
-    live = ~mdp.terminal
-    if pol.shape != (S, A):
-        raise ParameterError(f"`policy` must have shape (S, A) = {(S, A)}, got {pol.shape}")
-    if not np.isfinite(pol).all() or (pol < 0).any():
-        raise ParameterError("`policy` must hold finite probabilities >= 0")
-    stray = (pol > 0) & ~mdp.action_mask & live[:, None]
-    if stray.any():
-        s, a = (int(i) for i in np.argwhere(stray)[0])
-        raise ParameterError(
-            f"`policy`[{s}, {a}] = {pol[s, a]} puts mass on an unavailable action"
-        )
-    sums = pol.sum(axis=1)
-    bad = live & (np.abs(sums - 1.0) > 1e-9)
-    if bad.any():
-        s = int(np.flatnonzero(bad)[0])
-        raise ParameterError(f"`policy` row {s} sums to {sums[s]:.12g}; expected 1")
-    starts = mdp.start_states if start_states is None else np.asarray(start_states)
-    if starts.ndim != 1 or starts.size == 0 or not np.issubdtype(starts.dtype, np.integer):
-        raise DemonstrationError(
-            f"`start_states` must be a non-empty 1-D integer array, got {starts!r:.80}"
-        )
-    out = (starts < 0) | (starts >= S)
-    if out.any():
-        i = int(np.flatnonzero(out)[0])
-        raise DemonstrationError(
-            f"`start_states`[{i}] = {int(starts[i])} is not a state (0 <= s < {S})"
-        )
-    if mdp.terminal[starts].any():
-        i = int(np.flatnonzero(mdp.terminal[starts])[0])
-        raise DemonstrationError(
-            f"`start_states`[{i}] = {int(starts[i])} is terminal: a rollout from it is empty"
-        )
-    states, actions, ids = [], [], []
-    for j in range(n):
-        s = int(rng.choice(starts))
-        for _ in range(horizon):
-            if mdp.terminal[s]:
-                break
-            a = int(rng.choice(A, p=pol[s] / pol[s].sum()))
-            states.append(s)
-            actions.append(a)
-            ids.append(first_id + j)
-            lo, hi = mdp.indptr[s * A + a], mdp.indptr[s * A + a + 1]
-            p = mdp.probs[lo:hi]
-            s = int(mdp.indices[lo:hi][rng.choice(hi - lo, p=p / p.sum())])
-    return Demonstrations(
-        np.array(states, dtype=np.int64),
-        np.array(actions, dtype=np.int64),
-        np.array(ids, dtype=np.int64),
-    )
-
-
-def _concat(a: Demonstrations, b: Demonstrations) -> Demonstrations:
+def _concat(mdp: CompiledMDP, a: Demonstrations, b: Demonstrations) -> Demonstrations:
+    """Two generated sets with distinct trajectory ids, both valid for ``mdp``, as one."""
     return Demonstrations(
         np.concatenate([a.states, b.states]),
         np.concatenate([a.actions, b.actions]),
         np.concatenate([a.trajectory, b.trajectory]),
-    )
+    )._mark_valid(mdp, edges=True)
 
 
 def _policy_of(mdp: CompiledMDP, Q: np.ndarray, generator: str, generator_beta) -> np.ndarray:
-    """The generating policy, shape ``(S, A)``, from ``Q*`` of the fitted reward."""
-    if generator == "boltzmann":
-        return boltzmann_policy(Q, generator_beta, mdp.action_mask)
-    q = np.where(mdp.action_mask, Q, -np.inf)
-    pol = np.zeros_like(Q)
-    live = ~mdp.terminal
-    pol[np.flatnonzero(live), np.argmax(q[live], axis=1)] = 1.0
-    return pol
+    """The generating policy, shape ``(1, S, A)``, from ``Q*`` of the fitted reward."""
+    beta = generator_beta if generator == "boltzmann" else None
+    return _weight_policies(mdp, Q, [beta], [None])
 
 
 def _expert_agreement(mdp: CompiledMDP, Q: np.ndarray, expert: Demonstrations) -> float:
@@ -406,7 +295,10 @@ def fit_trajectory_birl(
     first = np.r_[True, ids[1:] != ids[:-1]]
     lengths = np.diff(np.r_[np.flatnonzero(first), ids.size])
     horizon = int(lengths.max()) if horizon is None else _check_int("horizon", horizon, lower=1)
-    starts = np.unique(expert.states[order][first]) if start_states == "expert" else None
+    if start_states == "expert":
+        starts = np.unique(expert.states[order][first])
+    else:
+        starts = check_starts(mdp, None, error=DemonstrationError)
     if method == "map":
         bad = sorted(set(fit_kwargs) - set(_MAP_OPTIONS))
         if bad:
@@ -415,9 +307,8 @@ def fit_trajectory_birl(
             )
     rng = np.random.default_rng(random_seed)
 
-    generated = sample_trajectories(
-        mdp, uniform_policy(mdp), n_trajectories=n_initial, horizon=horizon,
-        start_states=starts, rng=rng,
+    generated = _simulated(
+        mdp, uniform_policy(mdp)[None], starts, n_trajectories=n_initial, horizon=horizon, rng=rng,
     )  # fmt: skip
     model = trajectory_model(
         world, expert, generated, beta=beta, prior=prior, prior_scale=prior_scale, cache=cache
@@ -466,11 +357,12 @@ def fit_trajectory_birl(
         )  # fmt: skip
         if i == iterations:
             break
-        new = sample_trajectories(
-            mdp, _policy_of(mdp, Q, generator, generator_beta), n_trajectories=1,
-            horizon=horizon, start_states=starts, rng=rng, first_id=generated.n_trajectories,
+        new = _simulated(
+            mdp, _policy_of(mdp, Q, generator, generator_beta),
+            starts, n_trajectories=1, horizon=horizon, rng=rng,
+            first_id=generated.n_trajectories,
         )  # fmt: skip
-        generated = _concat(generated, new)
+        generated = _concat(mdp, generated, new)
         set_generated(model, generated)
 
     history = xr.Dataset(

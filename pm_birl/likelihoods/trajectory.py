@@ -24,8 +24,7 @@ import pymc as pm
 import pytensor.tensor as pt
 
 from pm_birl._validation import check_positive
-from pm_birl.data.demonstrations import Demonstrations
-from pm_birl.errors import DemonstrationError
+from pm_birl.data.demonstrations import Demonstrations, check_trajectories
 from pm_birl.likelihoods.boltzmann import (
     _boltzmann_dist,
     _boltzmann_logp,
@@ -33,7 +32,6 @@ from pm_birl.likelihoods.boltzmann import (
     world_data,
 )
 from pm_birl.likelihoods.spec import model_spec, record_spec
-from pm_birl.mdp import CompiledMDP
 from pm_birl.ops.optimal_q import optimal_q
 from pm_birl.ops.trajectory_values import contract_counts
 from pm_birl.planning import as_mdp
@@ -49,81 +47,6 @@ __all__ = [
 ]
 
 
-def _ordered(demos: Demonstrations) -> tuple[np.ndarray, np.ndarray]:
-    """Pair positions grouped by trajectory id (ids ascending, pairs in array order)."""
-    order = np.argsort(demos.trajectory, kind="stable")
-    return order, demos.trajectory[order]
-
-
-def check_trajectories(world, trajectories, *, name: str = "trajectories") -> Demonstrations:
-    """Validate trajectories against ``world``, including that they follow its edges.
-
-    The pairs of one trajectory are those with the same trajectory id, in the order they
-    appear in the arrays. Consecutive pairs ``(s_t, a_t), (s_{t+1}, a_{t+1})`` of one
-    trajectory must be connected: ``s_{t+1}`` must be a successor of ``(s_t, a_t)`` with a
-    positive probability (an entry of CSR row ``s_t * A + a_t``).
-
-    Parameters
-    ----------
-    world : world or CompiledMDP
-    trajectories : Demonstrations
-        With trajectory ids.
-    name : str
-        The argument's name, for error messages.
-
-    Returns
-    -------
-    Demonstrations
-        ``trajectories`` itself.
-
-    Raises
-    ------
-    DemonstrationError
-        If ``trajectories`` is not a :class:`~pm_birl.Demonstrations`, a state or action is
-        out of range or unavailable, a pair lies in a terminal state, or a trajectory leaves
-        the graph.
-    """
-    mdp: CompiledMDP = as_mdp(world)
-    if not isinstance(trajectories, Demonstrations):
-        raise DemonstrationError(
-            f"`{name}` must be pm_birl.Demonstrations with trajectory ids, got "
-            f"{type(trajectories).__name__}; build one with "
-            "pm_birl.Demonstrations.from_trajectories([[(s, a), ...], ...])"
-        )
-    try:
-        trajectories.check(mdp)
-    except DemonstrationError as exc:
-        raise DemonstrationError(f"`{name}`: {exc}") from exc
-    A = mdp.n_actions
-    order, ids = _ordered(trajectories)
-    states = trajectories.states[order]
-    actions = trajectories.actions[order]
-    same = ids[1:] == ids[:-1]
-    if not same.any():
-        return trajectories
-    t = np.flatnonzero(same)
-    rows = states[t] * A + actions[t]
-    nxt = states[t + 1]
-    # successor s' of row r is allowed iff some CSR entry of r holds s' with p > 0
-    lo, hi = mdp.indptr[rows], mdp.indptr[rows + 1]
-    ok = np.zeros(t.size, dtype=bool)
-    for j in range(t.size):  # rows are short (a controller's outcomes): a scan per step
-        seg = slice(lo[j], hi[j])
-        ok[j] = bool(np.any((mdp.indices[seg] == nxt[j]) & (mdp.probs[seg] > 0)))
-    if not ok.all():
-        j = int(np.flatnonzero(~ok)[0])
-        traj = int(ids[t[j]])
-        step = int(t[j] - np.searchsorted(ids, traj, side="left"))
-        seg = slice(lo[j], hi[j])
-        succ = mdp.indices[seg][mdp.probs[seg] > 0].tolist()
-        raise DemonstrationError(
-            f"`{name}`: trajectory {traj} leaves the graph at step {step}: state "
-            f"{int(nxt[j])} at step {step + 1} is not a successor of (state {int(states[t[j]])}, "
-            f"action {int(actions[t[j]])}); its possible successors are {succ}"
-        )
-    return trajectories
-
-
 def trajectory_counts(world, trajectories) -> tuple[np.ndarray, np.ndarray]:
     """Visit counts of each trajectory.
 
@@ -131,7 +54,7 @@ def trajectory_counts(world, trajectories) -> tuple[np.ndarray, np.ndarray]:
     ----------
     world : world or CompiledMDP
     trajectories : Demonstrations
-        Not validated here: call :func:`check_trajectories` first.
+        Not validated here: call :func:`~pm_birl.data.check_trajectories` first.
 
     Returns
     -------

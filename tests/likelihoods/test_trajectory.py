@@ -187,9 +187,11 @@ def test_set_generated_grows_the_set_for_compiled_functions():
     set_generated(model, bigger)
     assert len(model.coords["generated"]) == 6
     assert model_spec(model).data["generated_counts"].shape == (6, 16, 4)
+    # the log-likelihood is close to 0 here (about -2e-5): round-off needs an atol as well
     np.testing.assert_allclose(
-        logp({"w": w}), reference_loglik(world.mdp, w, expert, bigger, 0.5).sum(), rtol=1e-10
-    )
+        logp({"w": w}), reference_loglik(world.mdp, w, expert, bigger, 0.5).sum(), rtol=1e-10,
+        atol=1e-12,
+    )  # fmt: skip
 
 
 # --- predictive and log_likelihood -------------------------------------------------------
