@@ -79,6 +79,30 @@ def test_avril_through_fit_equals_the_direct_call(world, model):
     )
 
 
+def test_avril_through_fit_reads_data_set_on_a_cloned_model(world, model):
+    """The model's spec is derived from its pm.Data: a clone with new demonstrations fits them."""
+    from pymc.model.fgraph import clone_model
+
+    demos = pm_birl.demonstrate(world, -W_TRUE, n_trajectories=4, horizon=5, rng=7)
+    clone = clone_model(model)
+    with clone:
+        pm.set_data(
+            {
+                "demo_state": demos.states,
+                "demo_action": demos.actions,
+                "demo_trajectory": demos.trajectory,
+            },
+            coords={"demo": np.arange(len(demos))},
+        )
+    res = fit(clone, method="avril", random_seed=3, n_steps=200, n_draws=20, log_likelihood=False)
+    direct = avril(world, demos, beta=5.0, n_steps=200, n_draws=20, random_seed=3)
+    np.testing.assert_array_equal(
+        res.idata["posterior"]["w"].values, direct.idata["posterior"]["w"].values
+    )
+    original = pm_birl.demonstrate(world, W_TRUE, rng=0)  # the original model keeps its own
+    np.testing.assert_array_equal(model["demo_state"].get_value(), original.states)
+
+
 @pytest.mark.slow  # nutpie compiles the model afresh in each process: about 30 s here
 def test_nuts_is_diagnosed(world, model):
     res = fit(model, random_seed=3, draws=200, tune=200, chains=2, cores=1)

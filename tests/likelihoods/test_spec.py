@@ -142,3 +142,18 @@ def test_the_spec_follows_pm_observe(world, demo_pair):
     spec = model_spec(observed)
     assert spec.world is world.mdp and spec.prior == "normal" and spec.beta == 4.0
     np.testing.assert_array_equal(spec.data["demo_action"], demos.actions)
+
+
+def test_policy_walk_reads_the_spec_of_an_intervened_model(world, demo_pair):
+    """PolicyWalk checks its kernel's log posterior against the model's at the start."""
+    from pm_birl.fitting.policy_walk import PolicyWalk
+
+    model = pm_birl.boltzmann_model(
+        world, demo_pair[0], beta=pm.Gamma.dist(2.0, 0.5), prior="uniform", prior_scale=2.0
+    )
+    fixed = pm.do(model, {"beta": 3.0})
+    with fixed:
+        step = PolicyWalk(delta=0.5, rng=0)  # check_logp=True raises on a mismatch
+    assert step.rmax == 2.0 and step._beta_fixed == 3.0
+    with clone_model(model):
+        assert PolicyWalk(delta=0.5, rng=0)._beta_fixed is None  # beta still free
