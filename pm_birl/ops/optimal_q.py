@@ -21,12 +21,14 @@ from typing import NamedTuple
 import numpy as np
 import pytensor.tensor as pt
 from numba import types
-from pytensor.gradient import disconnected_type, grad_not_implemented
+from pytensor.gradient import DisconnectedType, disconnected_type, grad_not_implemented
 from pytensor.graph import Apply, Op
 from pytensor.link.numba.dispatch.basic import numba_njit, register_funcify_and_cache_key
 from pytensor.tensor.type import tensor
 
-from pm_birl.mdp import CompiledMDP
+from pm_birl._validation import check_discount, check_int, check_positive
+from pm_birl.errors import ParameterError
+from pm_birl.mdp import CompiledMDP, MDPArrays
 from pm_birl.ops import _tls, policy_cache
 from pm_birl.planning import DENSE_MAX_STATES
 
@@ -59,6 +61,10 @@ class OptimalQ(Op):
     finite: mask them downstream), and ``psi (S, A, K)``, the successor features of the
     optimal policy.
 
+    The Op is a generalised ufunc of signature :attr:`gufunc_signature`, so
+    ``pytensor.graph.replace.vectorize_graph`` batches it (as a ``Blockwise``) over draws
+    of ``w`` of shape ``(D, K)``, or over a batch of worlds of one shape.
+
     Parameters
     ----------
     discount : float
@@ -73,6 +79,7 @@ class OptimalQ(Op):
     """
 
     __props__ = ("discount", "cache", "dense_max_states", "tol")
+    gufunc_signature = "(k),(s,a,k),(p),(n),(n),(s,a),(s)->(s,a),(s,a,k)"
 
     def __init__(
         self,
@@ -82,13 +89,10 @@ class OptimalQ(Op):
         dense_max_states: int = DENSE_MAX_STATES,
         tol: float = 1e-12,
     ):
-        discount = float(discount)
-        if not 0.0 <= discount < 1.0:
-            raise ValueError(f"OptimalQ: `discount` must lie in [0, 1), got {discount!r}")
-        self.discount = discount
+        self.discount = check_discount(discount, error=ParameterError)
         self.cache = bool(cache)
-        self.dense_max_states = int(dense_max_states)
-        self.tol = float(tol)
+        self.dense_max_states = check_int("dense_max_states", dense_max_states, lower=0)
+        self.tol = check_positive("tol", tol)
 
     def make_node(self, *inputs) -> Apply:
         if len(inputs) != len(_INPUTS):
@@ -118,10 +122,11 @@ class OptimalQ(Op):
 
     def perform(self, node, inputs, output_storage) -> None:
         w, features, indptr, indices, probs, action_mask, terminal = inputs
+        m = MDPArrays(indptr, indices, probs, features, action_mask, terminal, self.discount)
+        use_cache = self.cache and _tls.AVAILABLE
         Q, psi = policy_cache.solve(
-            policy_cache.KEY, self.cache and _tls.AVAILABLE, w, features, indptr, indices, probs,
-            action_mask, terminal, self.discount, self.dense_max_states, self.tol,
-        )  # fmt: skip
+            policy_cache.key(), use_cache, m, w, self.dense_max_states, self.tol
+        )
         output_storage[0][0] = Q
         output_storage[1][0] = psi
 
@@ -139,7 +144,7 @@ class OptimalQ(Op):
         w = inputs[0]
         psi = outputs[1]
         gQ = cotangents[0]
-        if isinstance(gQ.type, type(disconnected_type)):
+        if isinstance(gQ.type, DisconnectedType):
             # psi is piecewise constant in w: its derivative is zero almost everywhere.
             gw = pt.zeros_like(w)
         else:
@@ -160,7 +165,8 @@ _solve_symbol = types.ExternalFunction(policy_cache.SOLVE_SYMBOL, policy_cache.S
 
 @register_funcify_and_cache_key(OptimalQ)
 def _numba_funcify_optimal_q(op: OptimalQ, node=None, **kwargs):
-    key = policy_cache.KEY
+    policy_cache.register_symbol()  # before the graph that calls it is linked
+    key = policy_cache.key()
     use_cache = 1 if (op.cache and _tls.AVAILABLE) else 0
     discount, dense_max, tol = op.discount, op.dense_max_states, op.tol
     solve = _solve_symbol

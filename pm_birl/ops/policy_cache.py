@@ -20,7 +20,9 @@ action_mask, terminal, pi, psi`` (integers stored exactly as float64).
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import threading
 from pathlib import Path
 
 import llvmlite.binding as llvm
@@ -28,15 +30,18 @@ import numba
 import numpy as np
 from numba import types
 
+from pm_birl import mdp as _mdp
+from pm_birl.mdp import MDPArrays
 from pm_birl.ops import _tls
 from pm_birl.planning import kernels as _kernels
-from pm_birl.planning.kernels import greedy, improve, is_greedy, policy_iteration
+from pm_birl.planning.kernels import SolverSettings, greedy, policy_iteration, warm_start
 
 __all__ = [
     "N_SLOTS",
-    "KEY",
     "SOLVE_SYMBOL",
     "SOLVE_SIGNATURE",
+    "key",
+    "register_symbol",
     "solve",
     "cache_stats",
     "clear_cache",
@@ -45,11 +50,12 @@ __all__ = [
 N_SLOTS = 8
 _DIR_HEADER = 8
 _ENTRY_HEADER = 8
+#: Gauss-Seidel sweeps per evaluation and improvement steps per solve of the Op's planner.
+_MAX_ITER, _MAX_POLICY_ITER = 1_000_000, 100_000
 
 _jit = numba.njit(cache=True, nogil=True)
 
 
-@numba.cfunc(types.void(types.voidptr), cache=True)
 def _destroy_directory(ptr):  # pragma: no cover - runs when a thread exits
     addr = _tls._ptr_to_int(ptr)
     head = _tls.i64_view(addr, _DIR_HEADER)
@@ -59,8 +65,28 @@ def _destroy_directory(ptr):  # pragma: no cover - runs when a thread exits
     _tls.release(addr)
 
 
-#: Thread-specific key of the cache directory (-1 where the cache is unavailable).
-KEY = _tls.make_key(_destroy_directory)
+_lock = threading.Lock()
+
+
+@functools.cache
+def _destructor():
+    # a cfunc compiles when it is built: built on first use (and disk-cached), never at import
+    return numba.cfunc(types.void(types.voidptr), cache=True)(_destroy_directory)
+
+
+def key() -> int:
+    """Thread-specific key of the cache directory (-1 where the cache is unavailable).
+
+    Created on the first call (this compiles, or loads from numba's disk cache, the
+    directory's destructor), then the same for the life of the process.
+    """
+    with _lock:
+        return _key()
+
+
+@functools.cache
+def _key() -> int:
+    return _tls.make_key(_destructor()) if _tls.AVAILABLE else -1
 
 
 @_jit
@@ -92,51 +118,49 @@ def _offsets(S, A, K, nnz):
 
 
 @_jit
-def _matches(e, features, indptr, indices, probs, action_mask, terminal, discount):
-    S, A, K = features.shape
-    nnz = indices.shape[0]
-    if e[2] != S or e[3] != A or e[4] != K or e[5] != nnz or e[6] != discount:
+def _matches(e, m):
+    S, A, K = m.features.shape
+    nnz = m.indices.shape[0]
+    if e[2] != S or e[3] != A or e[4] != K or e[5] != nnz or e[6] != m.discount:
         return False
     o_indptr, o_indices, o_probs, o_feat, o_mask, o_term, _, _, _ = _offsets(S, A, K, nnz)
     for i in range(S * A + 1):
-        if e[o_indptr + i] != indptr[i]:
+        if e[o_indptr + i] != m.indptr[i]:
             return False
     for j in range(nnz):
-        if e[o_indices + j] != indices[j] or e[o_probs + j] != probs[j]:
+        if e[o_indices + j] != m.indices[j] or e[o_probs + j] != m.probs[j]:
             return False
     i = 0
     for s in range(S):
-        if e[o_term + s] != (1.0 if terminal[s] else 0.0):
+        if e[o_term + s] != (1.0 if m.terminal[s] else 0.0):
             return False
         for a in range(A):
-            if e[o_mask + s * A + a] != (1.0 if action_mask[s, a] else 0.0):
+            if e[o_mask + s * A + a] != (1.0 if m.action_mask[s, a] else 0.0):
                 return False
             for k in range(K):
-                if e[o_feat + i] != features[s, a, k]:
+                if e[o_feat + i] != m.features[s, a, k]:
                     return False
                 i += 1
     return True
 
 
 @_jit
-def _find(d, features, indptr, indices, probs, action_mask, terminal, discount):
+def _find(d, m):
     for i in range(d[0]):
         addr = d[_DIR_HEADER + i]
         if addr == 0:
             continue
         head = _tls.f64_view(addr, _ENTRY_HEADER)
         e = _tls.f64_view(addr, int(head[0]))
-        if _matches(e, features, indptr, indices, probs, action_mask, terminal, discount):
+        if _matches(e, m):
             return i
     return -1
 
 
 @_jit
-def _store(
-    d, slot, clock, features, indptr, indices, probs, action_mask, terminal, discount, pi, psi
-):
-    S, A, K = features.shape
-    nnz = indices.shape[0]
+def _store(d, slot, clock, m, pi, psi):
+    S, A, K = m.features.shape
+    nnz = m.indices.shape[0]
     o_indptr, o_indices, o_probs, o_feat, o_mask, o_term, o_pi, o_psi, total = _offsets(
         S, A, K, nnz
     )
@@ -167,143 +191,104 @@ def _store(
     e[3] = A
     e[4] = K
     e[5] = nnz
-    e[6] = discount
+    e[6] = m.discount
     for i in range(S * A + 1):
-        e[o_indptr + i] = indptr[i]
+        e[o_indptr + i] = m.indptr[i]
     for j in range(nnz):
-        e[o_indices + j] = indices[j]
-        e[o_probs + j] = probs[j]
+        e[o_indices + j] = m.indices[j]
+        e[o_probs + j] = m.probs[j]
     i = 0
     for s in range(S):
-        e[o_term + s] = 1.0 if terminal[s] else 0.0
+        e[o_term + s] = 1.0 if m.terminal[s] else 0.0
         e[o_pi + s] = pi[s]
         for a in range(A):
-            e[o_mask + s * A + a] = 1.0 if action_mask[s, a] else 0.0
+            e[o_mask + s * A + a] = 1.0 if m.action_mask[s, a] else 0.0
             for k in range(K):
-                e[o_feat + i] = features[s, a, k]
+                e[o_feat + i] = m.features[s, a, k]
                 e[o_psi + i] = psi[s, a, k]
                 i += 1
 
 
 @_jit
-def _zero_unavailable(Q, action_mask, terminal):
+def _load(d, slot, m):
+    """The cached policy and successor features of ``slot``, copied out of the entry."""
+    S, A, K = m.features.shape
+    _, _, _, _, _, _, o_pi, o_psi, total = _offsets(S, A, K, m.indices.shape[0])
+    e = _tls.f64_view(d[_DIR_HEADER + slot], total)
+    pi = np.empty(S, dtype=np.int64)
+    psi = np.empty((S, A, K))
+    i = 0
+    for s in range(S):
+        pi[s] = int(e[o_pi + s])
+        for a in range(A):
+            for k in range(K):
+                psi[s, a, k] = e[o_psi + i]
+                i += 1
+    return pi, psi
+
+
+@_jit
+def _zero_unavailable(m, Q):
     S, A = Q.shape
     for s in range(S):
         for a in range(A):
-            if terminal[s] or not action_mask[s, a]:
+            if m.terminal[s] or not m.action_mask[s, a]:
                 Q[s, a] = 0.0
     return Q
 
 
 @_jit
-def _solve_from(
-    w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol
-):
-    return policy_iteration(
-        w, pi0, indptr, indices, probs, features, action_mask, terminal, discount,
-        dense_max, tol, 1_000_000, 100_000,
-    )  # fmt: skip
-
-
-@_jit
-def _myopic_policy(w, features, action_mask, terminal):
-    S, A, K = features.shape
+def _myopic_policy(m, w):
+    S, A, K = m.features.shape
     R = np.zeros((S, A))
     for s in range(S):
         for a in range(A):
             for k in range(K):
-                R[s, a] += features[s, a, k] * w[k]
-    return greedy(R, action_mask, terminal)
+                R[s, a] += m.features[s, a, k] * w[k]
+    return greedy(m, R)
 
 
 @_jit
-def _solve_uncached(
-    w, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol
-):
-    pi0 = _myopic_policy(w, features, action_mask, terminal)
-    _, psi, Q, _ = _solve_from(
-        w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol
-    )
-    return _zero_unavailable(Q, action_mask, terminal), psi
+def _solve_uncached(m, w, settings):
+    _, psi, Q, _ = policy_iteration(m, w, _myopic_policy(m, w), settings)
+    return _zero_unavailable(m, Q), psi
 
 
 @_jit
-def solve(
-    key,
-    use_cache,
-    w,
-    features,
-    indptr,
-    indices,
-    probs,
-    action_mask,
-    terminal,
-    discount,
-    dense_max,
-    tol,
-):
+def solve(key, use_cache, m, w, dense_max, tol):
     """``(Q*, psi)`` for ``R = features @ w``, through the calling thread's cache if ``use_cache``.
+
+    ``m`` is the world's :class:`~pm_birl.mdp.MDPArrays`, ``w`` the weights (shape
+    ``(K,)``), ``key`` the cache's thread-specific key (:func:`key`). A cached policy of
+    the same world is moved to ``w`` by :func:`~pm_birl.planning.kernels.warm_start`; a
+    world not in the cache is solved by policy iteration from the myopic policy.
 
     ``Q*[s, a]`` is returned with 0 (not ``-inf``) for unavailable pairs and terminal
     states, so that it can be multiplied and differentiated safely; ``psi[s, a, k]`` are
     the successor features of the optimal policy found.
     """
-    S, A, K = features.shape
+    settings = SolverSettings(dense_max, tol, _MAX_ITER, _MAX_POLICY_ITER)
     if not use_cache or key < 0:
-        return _solve_uncached(
-            w, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol
-        )
+        return _solve_uncached(m, w, settings)
     d, ok = _directory(key)
     if not ok:  # out of memory for the directory: solve without the cache
-        return _solve_uncached(
-            w, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol
-        )
+        return _solve_uncached(m, w, settings)
     d[1] += 1
     clock = d[1]
-    slot = _find(d, features, indptr, indices, probs, action_mask, terminal, discount)
+    slot = _find(d, m)
     if slot >= 0:
-        nnz = indices.shape[0]
-        _, _, _, _, _, _, o_pi, o_psi, total = _offsets(S, A, K, nnz)
-        e = _tls.f64_view(d[_DIR_HEADER + slot], total)
-        psi = np.empty((S, A, K))
-        pi0 = np.empty(S, dtype=np.int64)
-        Q = np.empty((S, A))
-        scale = 0.0
-        i = 0
-        for s in range(S):
-            pi0[s] = int(e[o_pi + s])
-            for a in range(A):
-                acc = 0.0
-                for k in range(K):
-                    v = e[o_psi + i]
-                    psi[s, a, k] = v
-                    acc += v * w[k]
-                    i += 1
-                if terminal[s]:
-                    acc = 0.0
-                elif not action_mask[s, a]:
-                    acc = -np.inf
-                elif abs(acc) > scale:
-                    scale = abs(acc)
-                Q[s, a] = acc
-        if is_greedy(Q, pi0, action_mask, terminal, 1e-12 * (1.0 + scale)):
-            e[1] = clock
+        pi0, psi0 = _load(d, slot, m)
+        pi, psi, Q, steps = warm_start(m, w, pi0, psi0, settings)
+        if steps == 0:
+            _tls.f64_view(d[_DIR_HEADER + slot], _ENTRY_HEADER)[1] = clock
             d[2] += 1
-            return _zero_unavailable(Q, action_mask, terminal), psi
-        # Q^pi at the new w is at hand: take the first improvement step from it, so that
-        # policy iteration starts by evaluating the improved policy, not pi again.
-        improve(Q, pi0, action_mask, terminal, 1e-12 * (1.0 + scale))
+            return _zero_unavailable(m, Q), psi
     else:
-        pi0 = _myopic_policy(w, features, action_mask, terminal)
+        pi, psi, Q, steps = policy_iteration(m, w, _myopic_policy(m, w), settings)
     d[3] += 1
-    pi, psi, Q, steps = _solve_from(
-        w, pi0, features, indptr, indices, probs, action_mask, terminal, discount, dense_max, tol
-    )
     d[4] += steps
-    _store(
-        d, slot, clock, features, indptr, indices, probs, action_mask, terminal, discount, pi, psi
-    )
-    return _zero_unavailable(Q, action_mask, terminal), psi
+    _store(d, slot, clock, m, pi, psi)
+    return _zero_unavailable(m, Q), psi
 
 
 @_jit
@@ -345,18 +330,19 @@ SOLVE_SIGNATURE = types.void(
 )  # fmt: skip
 
 
-@numba.cfunc(SOLVE_SIGNATURE, cache=True)
 def _solve_c(key, use_cache, w_p, feat_p, S, A, K, indptr_p, indices_p, nnz, probs_p, mask_p,
              term_p, discount, dense_max, tol, q_out, psi_out):  # fmt: skip
-    w = numba.carray(w_p, (K,), np.float64)
-    features = numba.carray(feat_p, (S, A, K), np.float64)
-    indptr = numba.carray(indptr_p, (S * A + 1,), np.int64)
-    indices = numba.carray(indices_p, (nnz,), np.int64)
-    probs = numba.carray(probs_p, (nnz,), np.float64)
-    action_mask = numba.carray(mask_p, (S, A), np.bool_)
-    terminal = numba.carray(term_p, (S,), np.bool_)
-    Q, psi = solve(key, use_cache != 0, w, features, indptr, indices, probs, action_mask, terminal,
-                   discount, dense_max, tol)  # fmt: skip
+    """C-ABI entry point of :func:`solve`: raw pointers in, ``Q`` and ``psi`` written out."""
+    m = MDPArrays(
+        numba.carray(indptr_p, (S * A + 1,), np.int64),
+        numba.carray(indices_p, (nnz,), np.int64),
+        numba.carray(probs_p, (nnz,), np.float64),
+        numba.carray(feat_p, (S, A, K), np.float64),
+        numba.carray(mask_p, (S, A), np.bool_),
+        numba.carray(term_p, (S,), np.bool_),
+        discount,
+    )
+    Q, psi = solve(key, use_cache != 0, m, numba.carray(w_p, (K,), np.float64), dense_max, tol)
     Qo = numba.carray(q_out, (S, A), np.float64)
     psio = numba.carray(psi_out, (S, A, K), np.float64)
     Qo[:, :] = Q
@@ -364,17 +350,40 @@ def _solve_c(key, use_cache, w_p, feat_p, S, A, K, indptr_p, indices_p, nnz, pro
 
 
 _SOURCE_HASH = hashlib.sha256(
-    b"".join(Path(m.__file__).read_bytes() for m in (_tls, _kernels)) + Path(__file__).read_bytes()
+    b"".join(Path(mod.__file__).read_bytes() for mod in (_tls, _kernels, _mdp))
+    + Path(__file__).read_bytes()
 ).hexdigest()[:16]
 
-#: Process-wide symbol under which :func:`_solve_c` is registered with LLVM. Compiled
-#: model graphs call the planner through this symbol (``types.ExternalFunction``), so the
-#: planner's machine code is linked once, not re-optimised into every logp function, and
-#: the graphs stay disk-cacheable (the symbol, unlike an address, is the same in every
-#: process). The name carries a hash of the kernels' source, so a stale cached graph can
-#: never call a changed planner.
+#: Process-wide symbol under which :func:`_solve_c` is registered with LLVM (by
+#: :func:`register_symbol`). Compiled model graphs call the planner through this symbol
+#: (``types.ExternalFunction``), so the planner's machine code is linked once, not
+#: re-optimised into every logp function, and the graphs stay disk-cacheable (the symbol,
+#: unlike an address, is the same in every process). The name carries a hash of the
+#: kernels' source, so a stale cached graph can never call a changed planner.
 SOLVE_SYMBOL = f"pm_birl_optimal_q_{_SOURCE_HASH}"
-llvm.add_symbol(SOLVE_SYMBOL, _solve_c.address)
+
+
+@functools.cache
+def _solve_cfunc():
+    return numba.cfunc(SOLVE_SIGNATURE, cache=True)(_solve_c)
+
+
+def register_symbol() -> str:
+    """Build :func:`_solve_c` (on the first call) and register it as :data:`SOLVE_SYMBOL`.
+
+    Called when an ``OptimalQ`` node is compiled to numba, before its graph is linked; the
+    cfunc is compiled, or loaded from numba's disk cache, then and not at import.
+    """
+    with _lock:
+        if llvm.address_of_symbol(SOLVE_SYMBOL) is None:
+            llvm.add_symbol(SOLVE_SYMBOL, _solve_cfunc().address)
+    return SOLVE_SYMBOL
+
+
+def __getattr__(name: str):
+    if name == "KEY":  # the key is made on first use, not at import
+        return key()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def cache_stats() -> dict[str, int]:
@@ -387,7 +396,7 @@ def cache_stats() -> dict[str, int]:
         that ran policy iteration), ``policy_steps`` (improvement steps those runs took)
         and ``entries`` (worlds currently cached).
     """
-    hits, misses, steps, used = _stats(KEY)
+    hits, misses, steps, used = _stats(key())
     return {
         "hits": int(hits),
         "misses": int(misses),
@@ -398,4 +407,4 @@ def cache_stats() -> dict[str, int]:
 
 def clear_cache() -> None:
     """Empty the calling thread's policy cache and reset its counters."""
-    _clear(KEY)
+    _clear(key())

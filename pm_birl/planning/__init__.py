@@ -19,7 +19,12 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from pm_birl._validation import as_finite_float_array, as_index_array, check_weights
+from pm_birl._validation import (
+    as_index_array,
+    check_positive,
+    check_stochastic_policy,
+    check_weights,
+)
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.mdp import CompiledMDP
 from pm_birl.planning import kernels
@@ -97,13 +102,6 @@ def _policy(mdp: CompiledMDP, policy) -> np.ndarray:
     return pi
 
 
-def _check_tol(tol: float) -> float:
-    tol = float(tol)
-    if not (tol > 0 and np.isfinite(tol)):
-        raise ParameterError(f"`tol` must be a finite number > 0, got {tol!r}")
-    return tol
-
-
 def value_iteration(world, w, *, tol: float = 1e-10, max_iter: int = 1_000_000) -> PlanResult:
     """Value iteration to ``||V - V*||_inf <= tol``.
 
@@ -120,13 +118,12 @@ def value_iteration(world, w, *, tol: float = 1e-10, max_iter: int = 1_000_000) 
     """
     mdp = as_mdp(world)
     w = _weights(mdp, w)
-    tol = _check_tol(tol)
-    R = mdp.features @ w
+    tol = check_positive("tol", tol)
+    m = mdp.arrays
     V, Q, n = kernels.value_iteration(
-        mdp.indptr, mdp.indices, mdp.probs, R, mdp.action_mask, mdp.terminal, mdp.discount,
-        tol, int(max_iter), np.zeros(mdp.n_states),
-    )  # fmt: skip
-    pi = kernels.greedy(Q, mdp.action_mask, mdp.terminal)
+        m, mdp.features @ w, tol, int(max_iter), np.zeros(mdp.n_states)
+    )
+    pi = kernels.greedy(m, Q)
     return PlanResult(Q=Q, V=V, policy=pi, n_iter=int(n))
 
 
@@ -161,12 +158,12 @@ def policy_iteration(
     """
     mdp = as_mdp(world)
     w = _weights(mdp, w)
-    tol = _check_tol(tol)
+    tol = check_positive("tol", tol)
     pi0 = np.zeros(mdp.n_states, dtype=np.int64) if policy is None else _policy(mdp, policy)
-    pi, psi, Q, n = kernels.policy_iteration(
-        w, pi0, mdp.indptr, mdp.indices, mdp.probs, mdp.features, mdp.action_mask, mdp.terminal,
-        mdp.discount, int(dense_max_states), tol, int(max_iter), int(max_policy_iter),
-    )  # fmt: skip
+    settings = kernels.SolverSettings(
+        int(dense_max_states), tol, int(max_iter), int(max_policy_iter)
+    )
+    pi, psi, Q, n = kernels.policy_iteration(mdp.arrays, w, pi0, settings)
     V = np.where(mdp.terminal, 0.0, Q[np.arange(mdp.n_states), pi])
     return PlanResult(Q=Q, V=V, policy=pi, n_iter=int(n), psi=psi)
 
@@ -203,7 +200,7 @@ def optimal_q(world, w, *, method: str = "auto", tol: float = 1e-10) -> np.ndarr
 def optimal_policy(world, w, **kwargs) -> np.ndarray:
     """A greedy optimal policy ``pi[s]`` of the reward ``features @ w``; see :func:`optimal_q`."""
     mdp = as_mdp(world)
-    return kernels.greedy(optimal_q(mdp, w, **kwargs), mdp.action_mask, mdp.terminal)
+    return kernels.greedy(mdp.arrays, optimal_q(mdp, w, **kwargs))
 
 
 def successor_features(
@@ -215,11 +212,9 @@ def successor_features(
     """
     mdp = as_mdp(world)
     pi = _policy(mdp, policy)
-    tol = _check_tol(tol)
-    return kernels.successor_features(
-        pi, mdp.indptr, mdp.indices, mdp.probs, mdp.features, mdp.action_mask, mdp.terminal,
-        mdp.discount, int(dense_max_states), tol, 1_000_000,
-    )  # fmt: skip
+    tol = check_positive("tol", tol)
+    settings = kernels.SolverSettings(int(dense_max_states), tol, 1_000_000, 0)
+    return kernels.successor_features(mdp.arrays, pi, settings)
 
 
 def _stochastic_transitions(mdp: CompiledMDP, probs: np.ndarray) -> sp.csr_array:
@@ -255,17 +250,9 @@ def policy_evaluation(world, policy, w) -> np.ndarray:
         probs = np.zeros((S, A))
         probs[np.arange(S), pi] = 1.0
     else:
-        probs = as_finite_float_array("policy", arr, ndim=2, error=WorldError)
-        if probs.shape != (S, A):
-            raise WorldError(
-                f"a stochastic `policy` must have shape (S, A) = {(S, A)}, got {probs.shape}"
-            )
-        if (probs < 0).any() or (probs[~mdp.action_mask] != 0).any():
-            raise WorldError("a stochastic `policy` must be >= 0 and 0 on unavailable actions")
-        live = ~mdp.terminal
-        if not np.allclose(probs[live].sum(axis=1), 1.0, atol=1e-9):
-            s = int(np.flatnonzero(live & ~np.isclose(probs.sum(axis=1), 1.0, atol=1e-9))[0])
-            raise WorldError(f"stochastic `policy`[{s}] sums to {probs[s].sum()}, expected 1")
+        probs = check_stochastic_policy(
+            "policy", arr, action_mask=mdp.action_mask, terminal=mdp.terminal, error=WorldError
+        )
     R = np.where(mdp.action_mask, mdp.features @ w, 0.0)
     r_pi = np.where(mdp.terminal, 0.0, (probs * R).sum(axis=1))
     P_pi = _stochastic_transitions(mdp, probs)
@@ -281,8 +268,7 @@ def boltzmann_policy(Q, beta: float, action_mask=None) -> np.ndarray:
     terminal goal state) is all zeros, without a warning: there is nothing to choose there.
     """
     Q = np.asarray(Q, dtype=np.float64)
-    if not (np.isfinite(beta) and beta > 0):
-        raise ParameterError(f"`beta` must be a finite number > 0, got {beta!r}")
+    beta = check_positive("beta", beta)
     mask = np.isfinite(Q) if action_mask is None else np.asarray(action_mask, dtype=bool)
     z = np.where(mask, beta * np.where(mask, Q, 0.0), -np.inf)
     top = z.max(axis=1, keepdims=True)

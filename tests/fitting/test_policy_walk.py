@@ -14,10 +14,9 @@ from scipy.special import logsumexp
 
 import pm_birl
 from pm_birl.errors import ParameterError
-from pm_birl.fitting.policy_walk import PolicyWalk
+from pm_birl.fitting.policy_walk import PolicyWalk, PolicyWalkState
 from pm_birl.fitting.policy_walk import kernels as pwk
 from pm_birl.likelihoods.spec import model_spec
-from pm_birl.planning import kernels as planner
 
 
 @pytest.fixture(scope="module")
@@ -113,45 +112,6 @@ def test_initial_point_outside_the_box_raises(small):
 
 
 # --------------------------------------------------------------------------- kernels
-def test_optimal_at_uses_the_proposal_and_matches_the_planner():
-    """Q^pi is taken at the proposed w: the cheap path and the re-solve both give Q*(w')."""
-    world = pm_birl.GridWorld(size=5, n_features=3, slip=0.1, seed=2)
-    mdp = world.mdp
-    arrays = (
-        mdp.indptr, mdp.indices, mdp.probs, mdp.features, mdp.action_mask, mdp.terminal,
-        mdp.discount,
-    )  # fmt: skip
-    planner_args = (256, 1e-10, 1_000_000, 10_000)
-    rng = np.random.default_rng(3)
-    delta = 0.25
-    n_resolved = n_cheap = 0
-    live = ~mdp.terminal
-    for _ in range(60):
-        w = rng.integers(-4, 5, size=3) * delta
-        pi, psi, _, _ = planner.policy_iteration(
-            w, np.zeros(mdp.n_states, np.int64), *arrays, *planner_args
-        )
-        k = rng.integers(3)
-        w_new = w.copy()
-        w_new[k] += delta * rng.choice([-1, 1])
-        pi1, _, Q1, resolved = pwk.optimal_at(w_new, pi, psi, *arrays, *planner_args)
-        Q_ref = pm_birl.optimal_q(mdp, w_new)
-        np.testing.assert_allclose(Q1[mdp.action_mask], Q_ref[mdp.action_mask], atol=1e-9)
-        # pi1 is optimal at the proposal (ties allowed) and matches optimal_policy off ties
-        V_ref = Q_ref.max(axis=1)
-        assert np.all(Q_ref[np.arange(mdp.n_states), pi1][live] >= V_ref[live] - 1e-9)
-        ref_pi = pm_birl.optimal_policy(mdp, w_new)
-        gaps = np.sort(np.where(mdp.action_mask, Q_ref, -np.inf), axis=1)
-        untied = live & (gaps[:, -1] - gaps[:, -2] > 1e-8)
-        np.testing.assert_array_equal(pi1[untied], ref_pi[untied])
-        # a re-solve happens exactly when the old policy is no longer optimal
-        old_is_optimal = np.all(Q_ref[np.arange(mdp.n_states), pi][live] >= V_ref[live] - 1e-9)
-        assert resolved != old_is_optimal
-        n_resolved += resolved
-        n_cheap += not resolved
-    assert n_resolved >= 5 and n_cheap >= 5  # both paths were exercised
-
-
 def test_log_prior_kernels_match_pymc():
     w = np.array([0.3, -1.2, 0.05])
     b = np.float64(1.5)  # a Python 1.5 would become a float32 constant in PyTensor
@@ -275,6 +235,84 @@ def test_step_pickles_and_continues_identically(small):
     b, [sb] = copy.step(point)
     np.testing.assert_array_equal(a["w_interval__"], b["w_interval__"])
     assert sa == sb
+
+
+def test_sampling_state_declares_what_is_saved_and_restores_the_walk(small):
+    _, _, model = small
+    with model:
+        step = PolicyWalk(delta=0.05, n_steps=10, rng=4)
+        other = PolicyWalk(delta=0.05, n_steps=3, rng=99, check_logp=False)
+        coarse = PolicyWalk(delta=0.1, check_logp=False)
+    state = step.sampling_state
+    assert isinstance(state, PolicyWalkState)
+    assert (state.delta, state.nmax, state.n_steps, state.tune) == (0.05, 40, 10, True)
+    assert state.var_names == ["w_interval__"]
+    other.sampling_state = state  # n_steps and the generator come with the state
+    point = model.initial_point()
+    a, [sa] = step.step(point)
+    b, [sb] = other.step(point)
+    np.testing.assert_array_equal(a["w_interval__"], b["w_interval__"])
+    assert sa == sb
+    with pytest.raises(ValueError, match="delta"):  # the lattice is frozen
+        coarse.sampling_state = state
+
+
+def test_tune_stat_follows_the_chain(small):
+    _, _, model = small
+    with model:
+        step = PolicyWalk(delta=0.05, n_steps=2, check_logp=False)
+    point = model.initial_point()
+    step.setup_chain(np.random.default_rng(0), tune=2, draws=3)
+    _, [stats] = step.step(point)
+    assert stats["tune"] is True
+    step.stop_tuning()
+    _, [stats] = step.step(point)
+    assert stats["tune"] is False
+    step.setup_chain(np.random.default_rng(0), tune=0, draws=3)
+    assert step.step(point)[1][0]["tune"] is False
+
+
+def test_progress_bar_shows_acceptance_and_resolves(small):
+    columns, stats = PolicyWalk._progressbar_config(n_chains=3)
+    assert len(columns) == 2
+    assert stats == {"accept_rate": [0.0] * 3, "n_resolves": [0] * 3}
+    (update,) = PolicyWalk._make_progressbar_update_functions()
+    step_stats = {"accept": 0.4, "accept_rate": 0.25, "n_resolves": 7, "logp": -3.0}
+    assert update(step_stats) == {"accept_rate": 0.25, "n_resolves": 7}
+    _, _, model = small
+    with model:  # PyMC's progress bar takes the configuration
+        idata = pm.sample(
+            5,
+            tune=2,
+            step=PolicyWalk(delta=0.05, n_steps=2),
+            chains=1,
+            random_seed=1,
+            progressbar=True,
+            compute_convergence_checks=False,
+        )
+    assert idata.posterior["w"].shape == (1, 5, 2)
+
+
+def test_the_transform_is_the_models(small):
+    """Without the model's interval transform, the walk moves w itself: the same draws."""
+    from pymc.model.transform.conditioning import remove_value_transforms
+
+    _, _, model = small
+    plain = remove_value_transforms(model)
+    w_rv = model["w"]
+    with model:
+        step = PolicyWalk(delta=0.1, n_steps=5, check_logp=False)
+    y = np.array([0.3, -1.2])
+    backward = model.rvs_to_transforms[w_rv].backward(y, *w_rv.owner.inputs).eval()
+    np.testing.assert_allclose(step._w_of_value(y), backward, rtol=1e-15)
+    kw = dict(chains=1, tune=5, random_seed=3, progressbar=False, compute_convergence_checks=False)
+    draws = []
+    for m in (model, plain):
+        with m:
+            idata = pm.sample(20, step=PolicyWalk(delta=0.1, n_steps=5), **kw)
+        draws.append(idata.posterior["w"].values)
+    np.testing.assert_allclose(draws[0], draws[1], rtol=0, atol=1e-12)
+    assert not np.all(draws[0] == draws[0][:, :1])  # the walk moved
 
 
 def test_free_beta_is_read_from_the_point():

@@ -480,3 +480,45 @@ def test_the_discount_is_part_of_the_cache_key():
         for g in (0.5, 0.9, 0.5):
             ref = dense_optimal_q(_perturbed(mdp, discount=g), w0)
             np.testing.assert_allclose(fns[g](w0, *world_arrays(mdp)), ref, atol=1e-8)
+
+
+# --- batching -------------------------------------------------------------------------------
+@pytest.mark.parametrize("mode", [None, "py"])
+def test_vectorize_graph_batches_over_draws_of_w(mode):
+    """With its gufunc signature, OptimalQ vectorizes to a Blockwise over a (D, K) batch."""
+    from pytensor.graph.replace import vectorize_graph
+    from pytensor.tensor.blockwise import Blockwise
+
+    mdp = WORLDS["chain-S11-A3-K4"]()
+    mode = Mode(linker="py", optimizer="fast_run") if mode == "py" else None
+    w = pt.vector("w")
+    Q, psi = optimal_q_and_psi(w, mdp)
+    W = pt.matrix("W")
+    QB, psiB = vectorize_graph([Q, psi], replace={w: W})
+    assert isinstance(QB.owner.op, Blockwise) and isinstance(QB.owner.op.core_op, OptimalQ)
+    gW = pt.grad((QB * np.arange(1.0, 1.0 + mdp.n_actions)).sum(), W)
+    f_batch = pytensor.function([W], [QB, psiB, gW], mode=mode)
+    f_one = pytensor.function(
+        [w], [Q, psi, pt.grad((Q * np.arange(1.0, 1.0 + mdp.n_actions)).sum(), w)], mode=mode
+    )
+    draws = np.stack(tie_free_weights(mdp, 5, rng=41))
+    got = f_batch(draws)
+    assert got[0].shape == (5, mdp.n_states, mdp.n_actions)
+    assert got[1].shape == (5, mdp.n_states, mdp.n_actions, mdp.n_features)
+    for d, w0 in enumerate(draws):
+        for batched, one in zip(got, f_one(w0), strict=True):
+            np.testing.assert_allclose(batched[d], one, rtol=1e-13, atol=1e-13)
+
+
+def test_disconnected_cotangents_are_disconnected_type():
+    """The structure inputs get ``DisconnectedType`` cotangents, as PyTensor's own Ops give."""
+    from pytensor.gradient import DisconnectedType
+
+    mdp = WORLDS["S7-A3-K5"]()
+    w = pt.vector("w")
+    Q, psi = optimal_q_and_psi(w, mdp)
+    node = Q.owner
+    grads = node.op.pullback(node.inputs, node.outputs, [pt.ones_like(Q), psi.zeros_like()])
+    assert [isinstance(g.type, DisconnectedType) for g in grads] == [
+        False, False, True, True, False, True, True,
+    ]  # fmt: skip

@@ -244,9 +244,7 @@ def test_threads_calling_the_planner_in_parallel_keep_their_own_caches(two_world
     """``policy_cache.solve`` is ``nogil``: the four threads really run at the same time."""
 
     def call(mdp, w):
-        return policy_cache.solve(
-            policy_cache.KEY, True, w, *_arrays(mdp), mdp.discount, 256, 1e-12
-        )
+        return policy_cache.solve(policy_cache.key(), True, mdp.arrays, w, 256, 1e-12)
 
     main_before = cache_stats()
     results, stats = _run_threads(call, two_worlds)

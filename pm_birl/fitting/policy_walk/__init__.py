@@ -4,6 +4,6 @@
 * :mod:`~pm_birl.fitting.policy_walk.kernels`: its compiled inner loop.
 """
 
-from pm_birl.fitting.policy_walk.step import PolicyWalk
+from pm_birl.fitting.policy_walk.step import PolicyWalk, PolicyWalkState
 
-__all__ = ["PolicyWalk"]
+__all__ = ["PolicyWalk", "PolicyWalkState"]

@@ -2,7 +2,8 @@
 
 All kernels are ``nopython``, ``nogil`` and disk-cached, allocate only local arrays and
 keep no global state, so several chains (threads or processes) can run them at once.
-They reuse the planner kernels of :mod:`pm_birl.planning.kernels`.
+They move between rewards with the planner's warm start
+(:func:`pm_birl.planning.kernels.warm_start`, the same kernel as the Ops' policy cache).
 
 Index conventions follow :mod:`pm_birl.planning.kernels`: ``Q[s, a]`` is ``-inf`` for
 unavailable pairs and 0 in terminal states, ``pi[s]`` is an action slot,
@@ -16,21 +17,20 @@ pairs (:func:`boltzmann_loglik`) and the trajectory-sample likelihood
 (:func:`trajectory_loglik`, ``logits = beta * [zeta_e, zeta_1, ..., zeta_G]`` with
 ``zeta = counts . Q*``). Each likelihood's data go in ``lik_index`` (int64, 2-d) and
 ``lik_value`` (float64, 2-d), which the walk passes through untouched; a further
-likelihood of ``Q*`` is one more kernel and one more branch.
+likelihood of ``Q*`` is one more kernel and one more branch. :func:`walk` takes the
+world as one :class:`~pm_birl.mdp.MDPArrays`, the planner settings as one
+:class:`~pm_birl.planning.kernels.SolverSettings` and the log posterior as one
+:class:`Target`.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
 
-from pm_birl.planning.kernels import (
-    improve,
-    is_greedy,
-    policy_iteration,
-    q_from_psi,
-    tie_tolerance,
-)
+from pm_birl.planning.kernels import warm_start
 
 __all__ = [
     "PRIOR_CODES",
@@ -40,8 +40,8 @@ __all__ = [
     "trajectory_loglik",
     "trajectory_data",
     "log_likelihood",
-    "tie_tolerance",
-    "optimal_at",
+    "Target",
+    "log_posterior",
     "walk",
 ]
 
@@ -194,56 +194,74 @@ def log_likelihood(lik_kind, Q, beta, lik_index, lik_value, action_mask):
     raise ValueError("unknown likelihood code")
 
 
-@_jit
-def optimal_at(
-    w, pi, psi, indptr, indices, probs, features, action_mask, terminal, discount,
-    dense_max_states, tol, max_iter, max_policy_iter,
-):  # fmt: skip
-    """``(pi*, psi*, Q*, resolved)`` at the reward ``w``, given the current policy ``pi``.
+class Target(NamedTuple):
+    """The log posterior the walk samples, in the one order :func:`walk` takes it.
 
-    ``Q^pi = psi @ w`` is evaluated at the *new* ``w``. If ``pi`` is greedy for it, ``pi``
-    is optimal at ``w`` (policy improvement theorem) and is returned with the same
-    ``psi`` and ``Q* = Q^pi``, with no solve. Otherwise ``pi`` is improved on that ``Q^pi``
-    and policy iteration continues from there (``resolved`` is True). The returned
-    ``pi``/``psi`` may be the input arrays themselves: callers must not write to them.
+    Attributes
+    ----------
+    beta : float
+        Rationality of the likelihood.
+    prior_kind : int
+        A value of :data:`PRIOR_CODES`.
+    prior_scale : float
+        Scale of the named prior.
+    lik_kind : int
+        A value of :data:`LIKELIHOOD_CODES`.
+    lik_index : ndarray of int64, 2-D
+    lik_value : ndarray of float64, 2-D
+        The likelihood's data, as :func:`log_likelihood` reads them.
     """
-    Q = q_from_psi(psi, w, action_mask, terminal)
-    atol = tie_tolerance(Q, tol, features.shape[0] > dense_max_states)
-    if is_greedy(Q, pi, action_mask, terminal, atol):
-        return pi, psi, Q, False
-    pi1 = pi.copy()
-    improve(Q, pi1, action_mask, terminal, atol)
-    pi2, psi2, Q2, _ = policy_iteration(
-        w, pi1, indptr, indices, probs, features, action_mask, terminal, discount,
-        dense_max_states, tol, max_iter, max_policy_iter,
-    )  # fmt: skip
-    return pi2, psi2, Q2, True
+
+    beta: float
+    prior_kind: int
+    prior_scale: float
+    lik_kind: int
+    lik_index: np.ndarray
+    lik_value: np.ndarray
 
 
 @_jit
-def walk(
-    idx, pi, psi, Q, logpost, delta, nmax, moves, log_u, beta, prior_kind, prior_scale,
-    lik_kind, lik_index, lik_value, indptr, indices, probs, features, action_mask, terminal,
-    discount, dense_max_states, tol, max_iter, max_policy_iter,
-):  # fmt: skip
+def log_posterior(m, target, w, Q):
+    """Log prior plus log-likelihood at ``w`` with ``Q = Q*(w)`` (``-inf`` off the support)."""
+    lp = log_prior(w, target.prior_kind, target.prior_scale)
+    if lp == -np.inf:
+        return lp
+    return lp + log_likelihood(
+        target.lik_kind, Q, target.beta, target.lik_index, target.lik_value, m.action_mask
+    )
+
+
+@_jit
+def walk(m, settings, target, idx, pi, psi, Q, logpost, delta, nmax, moves, log_u):
     """``len(moves)`` PolicyWalk iterations from the lattice point ``idx``.
 
     Iteration ``t`` proposes the neighbour ``idx + sign * e_k`` with ``k = moves[t] // 2``
     and ``sign = +1`` if ``moves[t]`` is odd, else ``-1`` (``moves[t]`` uniform on
     ``[0, 2K)`` gives a uniform, symmetric choice among the ``2K`` neighbours). A
     proposal off the lattice (``|idx[k]| > nmax``) or outside the prior's support is
-    rejected. Otherwise ``Q*`` is found by :func:`optimal_at` and the proposal is accepted
-    when ``log_u[t] < logpost' - logpost``, i.e. with probability
+    rejected. Otherwise ``Q*`` is found by
+    :func:`~pm_birl.planning.kernels.warm_start` from the current policy and the proposal
+    is accepted when ``log_u[t] < logpost' - logpost``, i.e. with probability
     ``min(1, exp(logpost' - logpost))``. A rejected proposal leaves the state as it was.
 
     Parameters
     ----------
+    m : MDPArrays
+        The world.
+    settings : SolverSettings
+        Planner settings of the re-solves.
+    target : Target
+        The log posterior.
     idx : int64 array, shape (K,)
         Current lattice point; updated in place.
     pi, psi, Q : arrays, shapes (S,), (S, A, K), (S, A)
         Optimal policy, its successor features and ``Q*`` at ``idx * delta``.
     logpost : float
         Log posterior (up to a constant) at ``idx * delta``.
+    delta : float
+        Lattice step.
+    nmax : int
+        Largest ``|idx[k]|`` on the lattice.
     moves : int64 array, shape (n,)
     log_u : float64 array, shape (n,)
         Logs of uniform draws on ``(0, 1)``.
@@ -272,16 +290,12 @@ def walk(
         for c in range(K):
             w_prop[c] = w[c]
         w_prop[k] = j * delta
-        lp = log_prior(w_prop, prior_kind, prior_scale)
-        if lp == -np.inf:
+        if log_prior(w_prop, target.prior_kind, target.prior_scale) == -np.inf:
             continue
-        pi1, psi1, Q1, resolved = optimal_at(
-            w_prop, pi, psi, indptr, indices, probs, features, action_mask, terminal,
-            discount, dense_max_states, tol, max_iter, max_policy_iter,
-        )  # fmt: skip
-        if resolved:
+        pi1, psi1, Q1, steps = warm_start(m, w_prop, pi, psi, settings)
+        if steps > 0:
             n_res += 1
-        lp += log_likelihood(lik_kind, Q1, beta, lik_index, lik_value, action_mask)
+        lp = log_posterior(m, target, w_prop, Q1)
         log_ratio = lp - logpost
         acc_sum += 1.0 if log_ratio >= 0.0 else np.exp(log_ratio)
         if log_u[t] < log_ratio:

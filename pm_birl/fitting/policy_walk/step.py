@@ -20,29 +20,51 @@ The whole inner loop runs in compiled, ``nogil`` numba code
 from __future__ import annotations
 
 import logging
+from dataclasses import field
 
 import numpy as np
 import pymc as pm
 from pymc.pytensorf import compile as pm_compile
 from pymc.step_methods.compound import BlockedStep, Competence, StepMethodState
+from pymc.step_methods.state import dataclass_state
 from pymc.util import get_random_generator, get_value_vars_from_user_vars
 from pymc.vartypes import continuous_types
-from scipy.special import expit
+from rich.progress import TextColumn
+from rich.table import Column
 
-from pm_birl._validation import check_positive
+from pm_birl._validation import check_int, check_positive
 from pm_birl.errors import ParameterError
 from pm_birl.fitting.policy_walk import kernels as pwk
 from pm_birl.likelihoods.spec import model_spec
 from pm_birl.planning import DENSE_MAX_STATES
 from pm_birl.planning import kernels as planner
 
-__all__ = ["PolicyWalk"]
+__all__ = ["PolicyWalk", "PolicyWalkState"]
 
 logger = logging.getLogger(__name__)
 
 #: Largest allowed distance of a point's ``w / delta`` from an integer for it to count as
 #: on the lattice (round-off of the interval transform); farther points are snapped.
 _SNAP_ATOL = 1e-6
+
+#: The stats shown in the progress bar (as PyMC's samplers show theirs).
+_PROGRESS_STATS = ("accept_rate", "n_resolves")
+
+
+@dataclass_state
+class PolicyWalkState(StepMethodState):
+    """What :attr:`PolicyWalk.sampling_state` saves and restores.
+
+    Besides the variable names and the generator (:class:`StepMethodState`): the lattice
+    (``delta`` and ``nmax``, frozen: a state restores only into a step on the same lattice),
+    the walk iterations per draw and whether the chain is tuning. The cached solution of the
+    current point is not saved: it is solved again from the point at the next draw.
+    """
+
+    delta: float = field(metadata={"frozen": True})
+    nmax: int = field(metadata={"frozen": True})
+    n_steps: int
+    tune: bool
 
 
 class PolicyWalk(BlockedStep):
@@ -110,7 +132,12 @@ class PolicyWalk(BlockedStep):
       over the ``n_steps`` proposals), ``accept_rate`` (fraction accepted), ``accepted``
       (the draw differs from the previous one), ``policy_changed`` (its optimal policy
       differs from the previous draw's), ``n_resolves`` (planner re-solves) and ``logp``
-      (log posterior of the draw, up to a constant).
+      (log posterior of the draw, up to a constant), and ``tune`` (the draw is a tuning
+      draw; PyMC uses it to split off the warm-up, and PolicyWalk itself does not tune).
+      The progress bar shows ``accept_rate`` and ``n_resolves``.
+    * **Transform.** ``w``'s transform is the model's own (``model.rvs_to_transforms``,
+      the interval transform of a uniform prior): the walk maps the point's value to ``w``
+      and back through it.
 
     Examples
     --------
@@ -132,8 +159,9 @@ class PolicyWalk(BlockedStep):
         "policy_changed": (bool, []),
         "n_resolves": (np.int64, []),
         "logp": (np.float64, []),
+        "tune": (bool, []),
     }
-    _state_class = StepMethodState
+    _state_class = PolicyWalkState
 
     def __init__(
         self,
@@ -178,30 +206,24 @@ class PolicyWalk(BlockedStep):
                 f"`delta` must be <= `rmax` (= {self.rmax!r}) so the lattice has a "
                 f"neighbour of 0, got delta={delta!r}"
             )
-        if isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 1:
-            raise ParameterError(f"`n_steps` must be an integer >= 1, got {n_steps!r}")
-        self.n_steps = int(n_steps)
-        tol = check_positive("tol", tol)
+        self.n_steps = check_int("n_steps", n_steps, lower=1)
         self.nmax = int(np.floor(self.rmax / self.delta * (1.0 + 1e-12)))
+        self.tune = True
 
         mdp = spec.world
-        self._world = (
-            np.ascontiguousarray(mdp.indptr, dtype=np.int64),
-            np.ascontiguousarray(mdp.indices, dtype=np.int64),
-            np.ascontiguousarray(mdp.probs, dtype=np.float64),
-            np.ascontiguousarray(mdp.features, dtype=np.float64),
-            np.ascontiguousarray(mdp.action_mask, dtype=np.bool_),
-            np.ascontiguousarray(mdp.terminal, dtype=np.bool_),
-            float(mdp.discount),
+        self._world = mdp.arrays
+        self._settings = planner.SolverSettings(
+            check_int("dense_max_states", dense_max_states, lower=0),
+            check_positive("tol", tol),
+            check_int("max_iter", max_iter, lower=1),
+            check_int("max_policy_iter", max_policy_iter, lower=1),
         )
-        self._planner = (int(dense_max_states), float(tol), int(max_iter), int(max_policy_iter))
         self.n_states, self.n_features = mdp.n_states, mdp.n_features
         self._prior = (pwk.PRIOR_CODES[spec.prior], float(spec.prior_scale))
         self._likelihood = self._likelihood_data(spec)
 
         self._value_name = w_value.name
-        self._interval = spec.prior == "uniform"
-        self._scale = float(spec.prior_scale)
+        self._to_w, self._to_value = self._transform(model, w_rv, w_value)
         if spec.beta is None:
             beta_rv = model["beta"]
             [beta_expr] = model.replace_rvs_by_values([beta_rv])
@@ -261,15 +283,24 @@ class PolicyWalk(BlockedStep):
             f"PolicyWalk has no likelihood kernel for {spec.likelihood!r}"
         )
 
+    @staticmethod
+    def _transform(model, w_rv, w_value):
+        """Compiled ``(value -> w, w -> value)`` of ``w``'s transform in the model, or Nones."""
+        transform = model.rvs_to_transforms.get(w_rv)
+        if transform is None:
+            return None, None
+        w = w_rv.type()
+        inputs = w_rv.owner.inputs
+        to_w = pm_compile([w_value], transform.backward(w_value, *inputs), trust_input=True)
+        to_value = pm_compile([w], transform.forward(w, *inputs), trust_input=True)
+        return to_w, to_value
+
     def _w_of_value(self, y: np.ndarray) -> np.ndarray:
-        if self._interval:
-            return expit(y) * (2.0 * self._scale) - self._scale
-        return np.asarray(y, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        return y if self._to_w is None else self._to_w(y)
 
     def _value_of_w(self, w: np.ndarray) -> np.ndarray:
-        if self._interval:
-            return np.log(w + self._scale) - np.log(self._scale - w)
-        return w.copy()
+        return w.copy() if self._to_value is None else self._to_value(w)
 
     def _beta(self, point) -> float:
         if self._beta_fn is None:
@@ -294,16 +325,15 @@ class PolicyWalk(BlockedStep):
             logger.debug("PolicyWalk: snapped w = %s to the lattice point %s", w, idx * self.delta)
         return idx
 
+    def _target(self, beta) -> pwk.Target:
+        return pwk.Target(float(beta), *self._prior, *self._likelihood)
+
     def _logpost(self, w, Q, beta) -> float:
-        code, index, value = self._likelihood
-        lp = pwk.log_prior(w, *self._prior)
-        if lp == -np.inf:
-            return lp
-        return lp + pwk.log_likelihood(code, Q, beta, index, value, self._world[4])
+        return pwk.log_posterior(self._world, self._target(beta), w, Q)
 
     def _solve(self, idx, pi0, beta):
         w = idx * self.delta
-        pi, psi, Q, _ = planner.policy_iteration(w, pi0, *self._world, *self._planner)
+        pi, psi, Q, _ = planner.policy_iteration(self._world, w, pi0, self._settings)
         return pi, psi, Q, self._logpost(w, Q, beta)
 
     def _check_logp(self, model, point) -> None:
@@ -324,7 +354,7 @@ class PolicyWalk(BlockedStep):
         logp_fn = model.compile_logp(jacobian=False)
         for idx in candidates:
             w = idx * self.delta
-            if np.any(np.abs(idx) > n) or (self._interval and np.any(np.abs(w) >= self._scale)):
+            if np.any(np.abs(idx) > n) or pwk.log_prior(w, *self._prior) == -np.inf:
                 continue
             pi, _, _, lp = self._solve(idx, pi, beta)
             pt_ = dict(point)
@@ -353,8 +383,9 @@ class PolicyWalk(BlockedStep):
 
     # ------------------------------------------------------------------ PyMC protocol
     def setup_chain(self, rng, tune: int, draws: int) -> None:
-        """Take this chain's ``rng`` and forget the previous chain's cached state."""
+        """Take this chain's ``rng``, start tuning if ``tune > 0``, forget the last chain."""
         super().setup_chain(rng, tune, draws)
+        self.tune = tune > 0
         self._chain = None
 
     def step(self, point):
@@ -378,10 +409,9 @@ class PolicyWalk(BlockedStep):
         n = self.n_steps
         moves = self.rng.integers(0, 2 * self.n_features, size=n, dtype=np.int64)
         log_u = np.log1p(-self.rng.random(n))
-        code, index, value = self._likelihood
         pi, psi, Q, lp, n_acc, n_res, acc_sum = pwk.walk(
-            idx, pi, psi, Q, lp, self.delta, self.nmax, moves, log_u, beta, *self._prior,
-            code, index, value, *self._world, *self._planner,
+            self._world, self._settings, self._target(beta), idx, pi, psi, Q, lp,
+            self.delta, self.nmax, moves, log_u,
         )  # fmt: skip
         self._chain = (idx, pi, psi, Q, beta, lp)
         new = dict(point)
@@ -393,6 +423,7 @@ class PolicyWalk(BlockedStep):
             "policy_changed": bool(pi is not pi_start and not np.array_equal(pi, pi_start)),
             "n_resolves": int(n_res),
             "logp": float(lp),
+            "tune": bool(self.tune),
         }
         return new, [stats]
 
@@ -402,3 +433,22 @@ class PolicyWalk(BlockedStep):
         if var.dtype in continuous_types and var.ndim == 1:
             return Competence.COMPATIBLE
         return Competence.INCOMPATIBLE
+
+    @staticmethod
+    def _progressbar_config(n_chains=1):
+        """Progress-bar columns and their initial values: acceptance rate and re-solves."""
+        columns = [
+            TextColumn(
+                "{task.fields[accept_rate]:0.2f}", table_column=Column("Accept Rate", ratio=1)
+            ),
+            TextColumn("{task.fields[n_resolves]}", table_column=Column("Re-solves", ratio=1)),
+        ]
+        stats = {"accept_rate": [0.0] * n_chains, "n_resolves": [0] * n_chains}
+        return columns, stats
+
+    @staticmethod
+    def _make_progressbar_update_functions():
+        def update_stats(step_stats):
+            return {key: step_stats[key] for key in _PROGRESS_STATS}
+
+        return (update_stats,)
