@@ -47,7 +47,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pm_birl._validation import check_int, check_real, is_int, is_real
+from pm_birl._validation import check_real, is_int, is_real
 from pm_birl.data import Demonstrations, sample_trajectories
 from pm_birl.errors import ParameterError
 from pm_birl.experiments.behaviour_metrics import (
@@ -304,7 +304,8 @@ def expert_demonstrations(
         Trajectory ids ``0 .. n_demonstrations - 1``.
     """
     for name, value in (("n_demonstrations", n_demonstrations), ("horizon", horizon)):
-        check_int(name, value, lower=1, noun="integer")
+        if not is_int(value) or value < 1:
+            raise ParameterError(f"`{name}` must be an integer >= 1, got {value!r}")
     if not (isinstance(rng, np.random.Generator) or is_int(rng)):
         raise ParameterError(f"`rng` must be a Generator or an int seed, got {rng!r}")
     pol = expert_policy(nav, weights, rationality=rationality)

@@ -274,6 +274,10 @@ class Config(BaseModel):
         """A copy with ``changes``, validated like keyword construction."""
         return type(self)(**(self.settings() | changes))
 
+    def model_copy(self, *, update: Mapping[str, Any] | None = None, deep: bool = False) -> Self:
+        """pydantic's copy, except that ``update`` is validated (see :meth:`replace`)."""
+        return self.replace(**update) if update else super().model_copy(deep=deep)
+
     # --- cards ---------------------------------------------------------------------------
     @classmethod
     def _card_settings(cls, kwargs: dict[str, Any], tables: Mapping[str, Any]) -> dict:
