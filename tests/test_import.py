@@ -50,6 +50,29 @@ def test_a_model_builder_loads_no_experiments_or_plotting():
         assert name not in loaded
 
 
+def test_loading_the_fitting_api_compiles_no_numba_function():
+    code = """
+import sys
+import pm_birl
+pm_birl.boltzmann_model, pm_birl.fit, pm_birl.PolicyWalk, pm_birl.avril
+from numba.core.registry import CPUDispatcher
+found = compiled = 0
+for name, module in list(sys.modules.items()):
+    if name.startswith("pm_birl"):
+        for value in vars(module).values():
+            if isinstance(value, CPUDispatcher):
+                found += 1
+                compiled += bool(value.signatures)
+print(found, compiled)
+"""
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
+    found, compiled = map(int, out.split())
+    assert found > 10  # the planner's and PolicyWalk's kernels are loaded ...
+    assert compiled == 0  # ... but none is compiled until it is first called
+
+
 @pytest.mark.parametrize("name", ["metrics", "GridWorld", "fit", "diagnose"])
 def test_each_public_name_resolves_on_first_use(name):
     import pm_birl
