@@ -19,15 +19,15 @@ the ``table.key``, the value (as TOML writes it) and the expected form.
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from collections.abc import Mapping
 from typing import Annotated, Any, ClassVar, Literal, Self
 
 import numpy as np
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
-from pydantic.fields import FieldInfo
 
-from pm_birl._validation import is_int, is_real
+from pm_birl._validation import is_int
 from pm_birl.errors import CardError, ParameterError, PMBirlError
 
 __all__ = [
@@ -76,8 +76,9 @@ class Expect:
         return f"{self.text} (or leave the key out: {self.none})"
 
 
-def _expect_of(annotated) -> Expect:
-    return next(m for m in reversed(annotated.__metadata__) if isinstance(m, Expect))
+def _expect_in(metadata) -> Expect:
+    """The last :class:`Expect` of an ``Annotated`` type's (or a field's) metadata."""
+    return next(m for m in reversed(metadata) if isinstance(m, Expect))
 
 
 def integer(lower: int, upper: int | None = None) -> Any:
@@ -100,7 +101,8 @@ def choice(options: tuple[str, ...], text: str | None = None) -> Any:
 
 def optional(annotated, meaning: str) -> Any:
     """``annotated`` or None; ``meaning`` says what None stands for."""
-    return Annotated[annotated | None, Expect(_expect_of(annotated).text, none=meaning)]
+    text = _expect_in(annotated.__metadata__).text
+    return Annotated[annotated | None, Expect(text, none=meaning)]
 
 
 def finite_numbers(text: str, **bounds: float) -> Any:
@@ -135,7 +137,7 @@ def _type_name(value) -> str:
         return "a boolean"
     if is_int(value):
         return "an integer"
-    if is_real(value) or isinstance(value, float):
+    if isinstance(value, numbers.Real):
         return "a float"
     for kind, name in ((str, "a string"), (list, "an array"), (Mapping, "a table")):
         if isinstance(value, kind):
@@ -188,10 +190,6 @@ def _bad_keyword(cls: type[Config], exc: ValidationError, data: Mapping[str, Any
         )
     err.problem = p
     return err
-
-
-def _expect_of_field(info: FieldInfo) -> Expect:
-    return next(m for m in reversed(info.metadata) if isinstance(m, Expect))
 
 
 def not_allowed(where: str, value, expected: str) -> str:
@@ -374,7 +372,7 @@ class Config(BaseModel):
     @classmethod
     def _expected(cls, field: str, card: bool) -> str:
         info = cls.model_fields[field]
-        expect = _expect_of_field(info)
+        expect = _expect_in(info.metadata)
         return expect.card(info.default) if card else expect.python
 
     @classmethod
