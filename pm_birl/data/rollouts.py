@@ -28,7 +28,7 @@ from pm_birl.data.validation import as_policy, check_starts
 from pm_birl.errors import DemonstrationError, ParameterError
 from pm_birl.mdp import CompiledMDP
 from pm_birl.planning import as_mdp, boltzmann_policy, optimal_q
-from pm_birl.planning.rollout import simulate
+from pm_birl.planning.rollout import Rollout, simulate
 
 __all__ = ["demonstrate", "greedy_policy", "rollouts", "sample_trajectories"]
 
@@ -84,27 +84,19 @@ def _weight_policies(mdp: CompiledMDP, Q: np.ndarray, betas: list, epsilons: lis
     return np.stack(out)
 
 
-def _simulated(
-    mdp: CompiledMDP,
-    policies: np.ndarray,
-    starts: np.ndarray,
-    *,
-    n_trajectories: int,
-    horizon: int,
-    rng: np.random.Generator,
-    first_id: int = 0,
-) -> Demonstrations:
-    """:func:`~pm_birl.planning.rollout.simulate` as :class:`Demonstrations`.
+def _demonstrations(mdp: CompiledMDP, out: Rollout) -> Demonstrations:
+    """What :func:`~pm_birl.planning.rollout.simulate` drew in ``mdp``, as Demonstrations.
 
-    The inner loop of every simulator: ``policies`` (``(P, S, A)``) and ``starts`` are
-    valid already and are not checked. The result is marked valid for ``mdp`` (its pairs
-    fit and follow the transitions), so the model builders do not check it again.
-    Trajectories that start in a terminal state have no step and no id in the result.
+    Every simulator calls ``simulate`` with valid policies and start states, so the result
+    is marked valid for ``mdp`` (its pairs fit and follow the transitions) and the model
+    builders do not check it again. Trajectories that start in a terminal state have no
+    step and so no id in the result.
+
+    Raises
+    ------
+    DemonstrationError
+        If no trajectory has a step.
     """
-    out = simulate(
-        mdp.arrays, policies, starts, n_trajectories=n_trajectories, horizon=horizon,
-        rng=rng, first_id=first_id,
-    )  # fmt: skip
     if out.states.size == 0:
         raise DemonstrationError(
             "every rollout started in a terminal state: no pairs were demonstrated"
@@ -196,10 +188,11 @@ def demonstrate(
         horizon = _count("horizon", horizon)
     policy = _weight_policies(mdp, optimal_q(mdp, w), [beta], [None])
     if n_trajectories is not None:
-        return _simulated(
-            mdp, policy, mdp.start_states, n_trajectories=n_trajectories, horizon=horizon,
-            rng=rng,
+        out = simulate(
+            mdp.arrays, policy, mdp.start_states, n_trajectories=n_trajectories,
+            horizon=horizon, rng=rng,
         )  # fmt: skip
+        return _demonstrations(mdp, out)
     live = np.flatnonzero(~mdp.terminal)
     n = max(1, int(round((1.0 if coverage is None else coverage) * live.size)))
     states = np.sort(rng.choice(live, size=n, replace=False)).astype(np.int64)
@@ -333,7 +326,8 @@ def rollouts(
             )
         policies = as_policy(mdp, arr, name="policy_or_weights")[None]
     starts = check_starts(mdp, start_states, error=ParameterError)
-    return _simulated(mdp, policies, starts, n_trajectories=n, horizon=T, rng=rng)
+    out = simulate(mdp.arrays, policies, starts, n_trajectories=n, horizon=T, rng=rng)
+    return _demonstrations(mdp, out)
 
 
 def sample_trajectories(
@@ -390,6 +384,8 @@ def sample_trajectories(
         "policy", policy, action_mask=mdp.action_mask, terminal=mdp.terminal
     )
     starts = check_starts(mdp, start_states, error=DemonstrationError)
-    return _simulated(
-        mdp, pol[None], starts, n_trajectories=n, horizon=horizon, rng=rng, first_id=first_id
-    )
+    out = simulate(
+        mdp.arrays, pol[None], starts, n_trajectories=n, horizon=horizon, rng=rng,
+        first_id=first_id,
+    )  # fmt: skip
+    return _demonstrations(mdp, out)

@@ -27,7 +27,7 @@ import xarray as xr
 
 from pm_birl._validation import check_int, check_positive
 from pm_birl.data.demonstrations import Demonstrations, check_trajectories
-from pm_birl.data.rollouts import _simulated, _weight_policies, sample_trajectories
+from pm_birl.data.rollouts import _demonstrations, _weight_policies, sample_trajectories
 from pm_birl.data.validation import check_starts
 from pm_birl.errors import DemonstrationError, ParameterError
 from pm_birl.fitting.fit import fit
@@ -35,6 +35,7 @@ from pm_birl.likelihoods.spec import model_spec
 from pm_birl.likelihoods.trajectory import _log_likelihood_at, set_generated, trajectory_model
 from pm_birl.mdp import CompiledMDP
 from pm_birl.planning import as_mdp, optimal_q, uniform_policy
+from pm_birl.planning.rollout import simulate
 
 __all__ = ["METHODS", "TrajectoryFit", "fit_trajectory_birl", "sample_trajectories"]
 
@@ -307,9 +308,10 @@ def fit_trajectory_birl(
             )
     rng = np.random.default_rng(random_seed)
 
-    generated = _simulated(
-        mdp, uniform_policy(mdp)[None], starts, n_trajectories=n_initial, horizon=horizon, rng=rng,
-    )  # fmt: skip
+    generated = _demonstrations(mdp, simulate(
+        mdp.arrays, uniform_policy(mdp)[None], starts, n_trajectories=n_initial,
+        horizon=horizon, rng=rng,
+    ))  # fmt: skip
     model = trajectory_model(
         world, expert, generated, beta=beta, prior=prior, prior_scale=prior_scale, cache=cache
     )
@@ -357,11 +359,10 @@ def fit_trajectory_birl(
         )  # fmt: skip
         if i == iterations:
             break
-        new = _simulated(
-            mdp, _policy_of(mdp, Q, generator, generator_beta),
-            starts, n_trajectories=1, horizon=horizon, rng=rng,
-            first_id=generated.n_trajectories,
-        )  # fmt: skip
+        new = _demonstrations(mdp, simulate(
+            mdp.arrays, _policy_of(mdp, Q, generator, generator_beta), starts,
+            n_trajectories=1, horizon=horizon, rng=rng, first_id=generated.n_trajectories,
+        ))  # fmt: skip
         generated = _concat(mdp, generated, new)
         set_generated(model, generated)
 
