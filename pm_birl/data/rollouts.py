@@ -27,7 +27,7 @@ from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.data.validation import as_policy, check_starts
 from pm_birl.errors import DemonstrationError, ParameterError
 from pm_birl.mdp import CompiledMDP
-from pm_birl.planning import as_mdp, boltzmann_policy, optimal_q
+from pm_birl.planning import as_mdp, boltzmann_policy, optimal_q, uniform_policy
 from pm_birl.planning.rollout import Rollout, simulate
 
 __all__ = ["demonstrate", "greedy_policy", "rollouts", "sample_trajectories"]
@@ -68,9 +68,7 @@ def _weight_policies(mdp: CompiledMDP, Q: np.ndarray, betas: list, epsilons: lis
     epsilon-greedy with ``epsilons[j]`` if that is not None, else greedy.
     """
     greedy = greedy_policy(mdp, Q)
-    m = mdp.action_mask.astype(np.float64)
-    n = m.sum(axis=1, keepdims=True)
-    uniform = np.divide(m, n, out=np.zeros_like(m), where=n > 0)
+    uniform = uniform_policy(mdp)
     uniform[mdp.terminal] = 0.0
     out = []
     for b in betas:
