@@ -33,8 +33,15 @@ from numba import types
 from pm_birl import mdp as _mdp
 from pm_birl.mdp import MDPArrays
 from pm_birl.ops import _tls
+from pm_birl.planning import evaluation as _evaluation
 from pm_birl.planning import kernels as _kernels
-from pm_birl.planning.kernels import SolverSettings, greedy, policy_iteration, warm_start
+from pm_birl.planning.kernels import (
+    SolverSettings,
+    greedy,
+    mask_unavailable,
+    policy_iteration,
+    warm_start,
+)
 
 __all__ = [
     "N_SLOTS",
@@ -228,16 +235,6 @@ def _load(d, slot, m):
 
 
 @_jit
-def _zero_unavailable(m, Q):
-    S, A = Q.shape
-    for s in range(S):
-        for a in range(A):
-            if m.terminal[s] or not m.action_mask[s, a]:
-                Q[s, a] = 0.0
-    return Q
-
-
-@_jit
 def _myopic_policy(m, w):
     S, A, K = m.features.shape
     R = np.zeros((S, A))
@@ -251,7 +248,7 @@ def _myopic_policy(m, w):
 @_jit
 def _solve_uncached(m, w, settings):
     _, psi, Q, _ = policy_iteration(m, w, _myopic_policy(m, w), settings)
-    return _zero_unavailable(m, Q), psi
+    return mask_unavailable(m, Q, 0.0), psi
 
 
 @_jit
@@ -282,13 +279,13 @@ def solve(key, use_cache, m, w, dense_max, tol):
         if steps == 0:
             _tls.f64_view(d[_DIR_HEADER + slot], _ENTRY_HEADER)[1] = clock
             d[2] += 1
-            return _zero_unavailable(m, Q), psi
+            return mask_unavailable(m, Q, 0.0), psi
     else:
         pi, psi, Q, steps = policy_iteration(m, w, _myopic_policy(m, w), settings)
     d[3] += 1
     d[4] += steps
     _store(d, slot, clock, m, pi, psi)
-    return _zero_unavailable(m, Q), psi
+    return mask_unavailable(m, Q, 0.0), psi
 
 
 @_jit
@@ -350,7 +347,7 @@ def _solve_c(key, use_cache, w_p, feat_p, S, A, K, indptr_p, indices_p, nnz, pro
 
 
 _SOURCE_HASH = hashlib.sha256(
-    b"".join(Path(mod.__file__).read_bytes() for mod in (_tls, _kernels, _mdp))
+    b"".join(Path(mod.__file__).read_bytes() for mod in (_tls, _kernels, _evaluation, _mdp))
     + Path(__file__).read_bytes()
 ).hexdigest()[:16]
 

@@ -69,15 +69,11 @@ def trajectory_values(
 
     Parameters
     ----------
-    w : TensorLike, shape (K,)
-        Reward weights.
-    mdp : MDPTensors, CompiledMDP or world
-        The planner arrays (``pm.Data`` in model builders; a CompiledMDP or world enters
-        as constants).
+    w, mdp, cache
+        The reward weights (shape ``(K,)``), the planner arrays (``pm.Data`` in model
+        builders) and the cache switch, as in :func:`~pm_birl.ops.optimal_q_and_psi`.
     counts : TensorLike, shape (n, S, A)
         ``counts[j, s, a]``: visits of trajectory ``j`` to the pair ``(s, a)``.
-    cache : bool
-        Use the ``OptimalQ`` per-thread policy cache.
 
     Returns
     -------
