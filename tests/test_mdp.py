@@ -276,3 +276,20 @@ def test_transition_matrix_and_reward():
         mdp.reward([1.0, 2.0, 3.0])
     with pytest.raises(WorldError, match="`w` must be finite"):
         mdp.reward([1.0, np.nan])
+
+
+def test_arrays_is_the_one_kernel_tuple():
+    """``CompiledMDP.arrays``: the validated arrays, no copies, in MDPArrays' field order."""
+    from pm_birl.mdp import MDPArrays
+
+    mdp = CompiledMDP(**base())
+    m = mdp.arrays
+    assert isinstance(m, MDPArrays)
+    assert m._fields == (
+        "indptr", "indices", "probs", "features", "action_mask", "terminal", "discount",
+    )  # fmt: skip
+    for name in m._fields[:-1]:
+        assert getattr(m, name) is getattr(mdp, name)
+        assert not getattr(m, name).flags.writeable
+    assert isinstance(m.discount, float) and m.discount == 0.9
+    assert [a.dtype for a in m[:-1]] == [np.int64, np.int64, np.float64, np.float64, bool, bool]
