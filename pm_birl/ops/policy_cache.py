@@ -218,19 +218,18 @@ def _store(d, slot, clock, m, pi, psi):
 
 @_jit
 def _load(d, slot, m):
-    """The cached policy and successor features of ``slot``, copied out of the entry."""
+    """The cached policy of ``slot`` (a copy) and its successor features (a view of the entry).
+
+    The view is read before anything is stored again, and copied out by the caller.
+    """
     S, A, K = m.features.shape
     _, _, _, _, _, _, o_pi, o_psi, total = _offsets(S, A, K, m.indices.shape[0])
-    e = _tls.f64_view(d[_DIR_HEADER + slot], total)
+    addr = d[_DIR_HEADER + slot]
+    e = _tls.f64_view(addr, total)
     pi = np.empty(S, dtype=np.int64)
-    psi = np.empty((S, A, K))
-    i = 0
     for s in range(S):
         pi[s] = int(e[o_pi + s])
-        for a in range(A):
-            for k in range(K):
-                psi[s, a, k] = e[o_psi + i]
-                i += 1
+    psi = _tls.f64_view(addr + 8 * o_psi, S * A * K).reshape((S, A, K))
     return pi, psi
 
 
@@ -252,6 +251,35 @@ def _solve_uncached(m, w, settings):
 
 
 @_jit
+def _solve(key, use_cache, m, w, dense_max, tol):
+    """:func:`solve`, and whether ``psi`` is a view of the cache (to be copied at once)."""
+    settings = SolverSettings(dense_max, tol, _MAX_ITER, _MAX_POLICY_ITER)
+    if not use_cache or key < 0:
+        Q, psi = _solve_uncached(m, w, settings)
+        return Q, psi, False
+    d, ok = _directory(key)
+    if not ok:  # out of memory for the directory: solve without the cache
+        Q, psi = _solve_uncached(m, w, settings)
+        return Q, psi, False
+    d[1] += 1
+    clock = d[1]
+    slot = _find(d, m)
+    if slot >= 0:
+        pi0, psi0 = _load(d, slot, m)
+        pi, psi, Q, steps = warm_start(m, w, pi0, psi0, settings)
+        if steps == 0:
+            _tls.f64_view(d[_DIR_HEADER + slot], _ENTRY_HEADER)[1] = clock
+            d[2] += 1
+            return mask_unavailable(m, Q, 0.0), psi, True
+    else:
+        pi, psi, Q, steps = policy_iteration(m, w, _myopic_policy(m, w), settings)
+    d[3] += 1
+    d[4] += steps
+    _store(d, slot, clock, m, pi, psi)
+    return mask_unavailable(m, Q, 0.0), psi, False
+
+
+@_jit
 def solve(key, use_cache, m, w, dense_max, tol):
     """``(Q*, psi)`` for ``R = features @ w``, through the calling thread's cache if ``use_cache``.
 
@@ -262,30 +290,10 @@ def solve(key, use_cache, m, w, dense_max, tol):
 
     ``Q*[s, a]`` is returned with 0 (not ``-inf``) for unavailable pairs and terminal
     states, so that it can be multiplied and differentiated safely; ``psi[s, a, k]`` are
-    the successor features of the optimal policy found.
+    the successor features of the optimal policy found (arrays of their own).
     """
-    settings = SolverSettings(dense_max, tol, _MAX_ITER, _MAX_POLICY_ITER)
-    if not use_cache or key < 0:
-        return _solve_uncached(m, w, settings)
-    d, ok = _directory(key)
-    if not ok:  # out of memory for the directory: solve without the cache
-        return _solve_uncached(m, w, settings)
-    d[1] += 1
-    clock = d[1]
-    slot = _find(d, m)
-    if slot >= 0:
-        pi0, psi0 = _load(d, slot, m)
-        pi, psi, Q, steps = warm_start(m, w, pi0, psi0, settings)
-        if steps == 0:
-            _tls.f64_view(d[_DIR_HEADER + slot], _ENTRY_HEADER)[1] = clock
-            d[2] += 1
-            return mask_unavailable(m, Q, 0.0), psi
-    else:
-        pi, psi, Q, steps = policy_iteration(m, w, _myopic_policy(m, w), settings)
-    d[3] += 1
-    d[4] += steps
-    _store(d, slot, clock, m, pi, psi)
-    return mask_unavailable(m, Q, 0.0), psi
+    Q, psi, view = _solve(key, use_cache, m, w, dense_max, tol)
+    return Q, psi.copy() if view else psi
 
 
 @_jit
@@ -339,7 +347,8 @@ def _solve_c(key, use_cache, w_p, feat_p, S, A, K, indptr_p, indices_p, nnz, pro
         numba.carray(term_p, (S,), np.bool_),
         discount,
     )
-    Q, psi = solve(key, use_cache != 0, m, numba.carray(w_p, (K,), np.float64), dense_max, tol)
+    w = numba.carray(w_p, (K,), np.float64)
+    Q, psi, _ = _solve(key, use_cache != 0, m, w, dense_max, tol)  # psi copied out at once
     Qo = numba.carray(q_out, (S, A), np.float64)
     psio = numba.carray(psi_out, (S, A, K), np.float64)
     Qo[:, :] = Q

@@ -312,3 +312,19 @@ def test_parallel_chains_with_and_without_cache_draw_identical_samples(grid_mode
     # the chains are not copies of one another
     assert np.abs(draws[True][0] - draws[True][1]).max() > 0.1
     np.testing.assert_allclose(draws[True], draws[False], rtol=1e-8, atol=0)
+
+
+def test_a_hit_returns_arrays_of_its_own(world):
+    """On a hit the cache hands out a copy of its successor features, never its memory."""
+    w0 = tie_free_weights(world, rng=39, margin=1e-3)[0]
+    clear_cache()
+    key = policy_cache.key()
+    _, psi_miss = policy_cache.solve(key, True, world.arrays, w0, 256, 1e-12)
+    Q_hit, psi_hit = policy_cache.solve(key, True, world.arrays, w0, 256, 1e-12)
+    assert cache_stats()["hits"] == 1
+    np.testing.assert_array_equal(psi_hit, psi_miss)
+    psi_hit[...] = np.nan  # scribbling on the result must not reach the cache
+    Q_again, psi_again = policy_cache.solve(key, True, world.arrays, w0, 256, 1e-12)
+    assert cache_stats()["hits"] == 2
+    np.testing.assert_array_equal(psi_again, psi_miss)
+    np.testing.assert_array_equal(Q_again, Q_hit)
