@@ -180,9 +180,7 @@ def check_real(
     With ``lower``, the value must be ``>= lower`` (``> lower`` when ``strict``).
     """
     bound = "" if lower is None else f" {'>' if strict else '>='} {lower:g}"
-    if not is_real(value) or (
-        lower is not None and (value <= lower if strict else value < lower)
-    ):
+    if not is_real(value) or (lower is not None and (value <= lower if strict else value < lower)):
         raise error(f"`{name}` must be a finite number{bound}, got {value!r}")
     return float(value)
 
