@@ -120,8 +120,9 @@ def check_pairs(
     """Check state-action pairs against ``mdp``; raise on the first offending pair.
 
     A pair fits when its state is in ``[0, S)``, its action slot in ``[0, A)``, its state
-    is not terminal (the episode has ended there) and the action is available in it;
-    these are checked in that order for the first pair that fails any of them.
+    is not terminal (the episode has ended there) and the action is available in it. The
+    error names the first pair that fails the first of these checks in that order, so
+    pairs from another world are reported as out of range rather than as terminal.
 
     Parameters
     ----------
@@ -145,10 +146,12 @@ def check_pairs(
     a_in = np.where(ok, actions, 0)
     term = ok & mdp.terminal[s_in]
     off = ok & ~term & ~mdp.action_mask[s_in, a_in]
-    bad = s_bad | a_bad | term | off
-    if not bad.any():
+    failed = [(k, m) for k, m in (("state", s_bad), ("action", a_bad), ("terminal", term),
+                                   ("off", off)) if m.any()]  # fmt: skip
+    if not failed:
         return
-    n = int(np.flatnonzero(bad)[0])
+    kind, mask = failed[0]
+    n = int(np.flatnonzero(mask)[0])
     s, a = int(states[n]), int(actions[n])
     if steps is None:
         messages = {
@@ -169,12 +172,8 @@ def check_pairs(
             "action can be taken there",
             "off": f"{where}: action {a} is not available in state {s}",
         }
-    if s_bad[n]:
-        raise DemonstrationError(messages["state"])
-    if a_bad[n]:
-        raise DemonstrationError(messages["action"])
-    if term[n]:
-        raise DemonstrationError(messages["terminal"])
+    if kind != "off":
+        raise DemonstrationError(messages[kind])
     available = np.flatnonzero(mdp.action_mask[s]).tolist()
     raise DemonstrationError(f"{messages['off']} (available: {available})")
 
