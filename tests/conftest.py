@@ -1,6 +1,11 @@
-"""Test configuration: ``--run-slow`` enables the checks marked ``slow``."""
+"""Test configuration and the package's own shared fixtures.
+
+``--run-slow`` enables the checks marked ``slow``. Fixtures that other projects may reuse
+(reference solvers, random worlds, scenes) live in :mod:`pm_birl.testing` instead.
+"""
 
 import os
+from types import MappingProxyType
 
 import pytest
 
@@ -22,3 +27,15 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "slow" in item.keywords:
             item.add_marker(skip_slow)
+
+
+@pytest.fixture(scope="session")
+def sample_kw():
+    """The keywords every ``pm.sample`` call in the tests shares (read-only).
+
+    No progress bar, to keep the test output readable; and no PyMC convergence checks,
+    because they only log and warn, and the tests assert on convergence themselves where it
+    matters (``pm_birl.diagnose``, ArviZ). Each call adds its own draws, tune, chains and
+    seed.
+    """
+    return MappingProxyType({"progressbar": False, "compute_convergence_checks": False})

@@ -16,11 +16,11 @@ from pm_birl.errors import ParameterError
 
 
 @pytest.fixture(scope="module")
-def idata():
+def idata(sample_kw):
     with pm.Model(coords={"feature": ["a", "b", "c"]}):
         w = pm.Normal("w", 0.0, 1.0, dims="feature")
         pm.Normal("y", w.sum(), 1.0, observed=np.array([0.3, -0.2]))
-        return pm.sample(draws=300, tune=300, chains=2, random_seed=1, progressbar=False)
+        return pm.sample(draws=300, tune=300, chains=2, random_seed=1, **sample_kw)
 
 
 def _tree(x, *, diverging=None, sample_stats=True, extra=None):

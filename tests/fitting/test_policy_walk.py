@@ -164,7 +164,7 @@ def test_acceptance_is_exp_of_the_log_posterior_difference(sharp):
     np.testing.assert_array_less(np.abs(counts / n - expected), 4 * se + 1e-12)
 
 
-def test_every_draw_is_returned_and_rejections_repeat(small):
+def test_every_draw_is_returned_and_rejections_repeat(small, sample_kw):
     _, _, model = small
     with model:
         idata = pm.sample(
@@ -174,8 +174,7 @@ def test_every_draw_is_returned_and_rejections_repeat(small):
             chains=2,
             cores=1,
             random_seed=5,
-            progressbar=False,
-            compute_convergence_checks=False,
+            **sample_kw,
         )
     w = idata.posterior["w"].values
     assert w.shape == (2, 300, 2)
@@ -190,7 +189,7 @@ def test_every_draw_is_returned_and_rejections_repeat(small):
     np.testing.assert_allclose(w / 0.05, np.rint(w / 0.05), atol=1e-9)
 
 
-def test_seeded_runs_reproduce_and_cores_agree(small):
+def test_seeded_runs_reproduce_and_cores_agree(small, sample_kw):
     _, _, model = small
 
     def run(seed, cores):
@@ -203,8 +202,7 @@ def test_seeded_runs_reproduce_and_cores_agree(small):
                     chains=2,
                     cores=cores,
                     random_seed=seed,
-                    progressbar=False,
-                    compute_convergence_checks=False,
+                    **sample_kw,
                 )
                 .posterior["w"]
                 .values
@@ -293,7 +291,7 @@ def test_progress_bar_shows_acceptance_and_resolves(small):
     assert idata.posterior["w"].shape == (1, 5, 2)
 
 
-def test_the_transform_is_the_models(small):
+def test_the_transform_is_the_models(small, sample_kw):
     """Without the model's interval transform, the walk moves w itself: the same draws."""
     from pymc.model.transform.conditioning import remove_value_transforms
 
@@ -305,7 +303,7 @@ def test_the_transform_is_the_models(small):
     y = np.array([0.3, -1.2])
     backward = model.rvs_to_transforms[w_rv].backward(y, *w_rv.owner.inputs).eval()
     np.testing.assert_allclose(step._w_of_value(y), backward, rtol=1e-15)
-    kw = dict(chains=1, tune=5, random_seed=3, progressbar=False, compute_convergence_checks=False)
+    kw = dict(chains=1, tune=5, random_seed=3, **sample_kw)
     draws = []
     for m in (model, plain):
         with m:
@@ -349,7 +347,7 @@ def _discrete_quantile(grid, pmf, q):
     return grid[np.searchsorted(np.cumsum(pmf), q)]
 
 
-def test_posterior_matches_the_exact_lattice_posterior(small):
+def test_posterior_matches_the_exact_lattice_posterior(small, sample_kw):
     world, demos, model = small
     delta = 0.1
     grid, p = _lattice_posterior(world, demos, delta=delta, scale=2.0, beta=1.0)
@@ -361,8 +359,7 @@ def test_posterior_matches_the_exact_lattice_posterior(small):
             chains=4,
             cores=1,
             random_seed=3,
-            progressbar=False,
-            compute_convergence_checks=False,
+            **sample_kw,
         )
     w = idata.posterior["w"]
     marg = [p.sum(axis=1), p.sum(axis=0)]
@@ -381,11 +378,11 @@ def test_posterior_matches_the_exact_lattice_posterior(small):
 
 
 @pytest.mark.slow
-def test_posterior_matches_nuts(small):
+def test_posterior_matches_nuts(small, sample_kw):
     _, _, model = small
     with model:
         nuts = pm.sample(
-            1000, tune=1000, chains=4, nuts_sampler="nutpie", random_seed=2, progressbar=False
+            1000, tune=1000, chains=4, nuts_sampler="nutpie", random_seed=2, **sample_kw
         )
         walk = pm.sample(
             4000,
@@ -394,8 +391,7 @@ def test_posterior_matches_nuts(small):
             chains=4,
             cores=1,
             random_seed=2,
-            progressbar=False,
-            compute_convergence_checks=False,
+            **sample_kw,
         )
     assert float(az.rhat(walk, var_names=["w"])["w"].max()) < 1.02
 
@@ -512,7 +508,7 @@ def _trajectory_lattice_posterior(world, expert, generated, *, delta, scale, bet
     return grid, p / p.sum()
 
 
-def test_trajectory_posterior_matches_the_exact_lattice_posterior(trajectory_small):
+def test_trajectory_posterior_matches_the_exact_lattice_posterior(trajectory_small, sample_kw):
     world, expert, generated, model = trajectory_small
     delta = 0.1
     grid, p = _trajectory_lattice_posterior(
@@ -526,8 +522,7 @@ def test_trajectory_posterior_matches_the_exact_lattice_posterior(trajectory_sma
             chains=4,
             cores=1,
             random_seed=3,
-            progressbar=False,
-            compute_convergence_checks=False,
+            **sample_kw,
         )
     post = idata["posterior"]
     w = post["w"]

@@ -20,7 +20,6 @@ from pm_birl.ops import OptimalQ
 from pm_birl.priors import PRIORS
 from pm_birl.testing import away_from_ties, dense_optimal_q, random_mdp, tie_free_weights
 
-SAMPLE_KW = dict(progressbar=False, compute_convergence_checks=False)
 DATA_NAMES = (
     "features",
     "transition_indptr",
@@ -223,12 +222,12 @@ def test_sampling_with_fixed_beta(fitted):
     assert int(idata["sample_stats"]["diverging"].sum()) == 0
 
 
-def test_sampling_with_a_beta_prior():
+def test_sampling_with_a_beta_prior(sample_kw):
     world = grid()
     demos = pm_birl.demonstrate(world, [1.0, -0.5, 0.2], beta=3.0, rng=7)
     model = pm_birl.boltzmann_model(world, demos, beta=pm.Gamma.dist(alpha=2, beta=0.4))
     idata = pm.sample(
-        draws=100, tune=150, chains=2, cores=2, random_seed=9, model=model, **SAMPLE_KW
+        draws=100, tune=150, chains=2, cores=2, random_seed=9, model=model, **sample_kw
     )
     assert isinstance(idata, xr.DataTree), "pm.sample returns an xarray.DataTree"
     assert {"posterior", "sample_stats", "observed_data"} <= set(idata.children)

@@ -26,7 +26,7 @@ SEEDS = range(10)
 BETA = 5.0
 
 
-def _fit(seed: int) -> dict:
+def _fit(seed: int, sample_kw) -> dict:
     world = pm_birl.GridWorld(size=8, n_features=4, slip=0.1, discount=0.95, seed=seed)
     w_true = np.random.default_rng(seed).normal(size=4)
     demos = pm_birl.demonstrate(world, w_true, coverage=1.0, beta=BETA, rng=seed)
@@ -39,10 +39,9 @@ def _fit(seed: int) -> dict:
         chains=4,
         cores=2,
         random_seed=seed,
-        progressbar=False,
-        compute_convergence_checks=False,
         nuts={"adaptation": "low_rank"},
         model=model,
+        **sample_kw,
     )
     seconds = time.perf_counter() - start
     w_mean = idata["posterior"]["w"].mean(("chain", "draw")).values
@@ -60,9 +59,9 @@ def _fit(seed: int) -> dict:
 
 
 @pytest.mark.slow
-def test_posterior_mean_recovers_the_reward_on_8x8_gridworlds(capsys):
+def test_posterior_mean_recovers_the_reward_on_8x8_gridworlds(capsys, sample_kw):
     start = time.perf_counter()
-    rows = [_fit(seed) for seed in SEEDS]
+    rows = [_fit(seed, sample_kw) for seed in SEEDS]
     total = time.perf_counter() - start
     cos = np.median([r["cosine"] for r in rows])
     nevd = np.median([r["nevd"] for r in rows])

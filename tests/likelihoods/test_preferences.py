@@ -201,15 +201,14 @@ def test_posterior_predictive_reproduces_the_preferences(fitted):
     assert y.values.mean() > 0.85
 
 
-def test_unit_gauge_fit_keeps_w_on_the_sphere():
+def test_unit_gauge_fit_keeps_w_on_the_sphere(sample_kw):
     world = pm_birl.GridWorld(size=6, n_features=3, slip=0.1, seed=4)
     w_true = np.array([1.0, -0.6, 0.1])
     trajs = rollouts(world, w_true, n_trajectories=12, horizon=20, beta=[None, 1.0], rng=4)
     model = preference_model(world, rank_by_return(trajs, w_true, world), normalize="unit")
     idata = pm.sample(
-        draws=200, tune=300, chains=2, cores=1, random_seed=28, progressbar=False,
-        compute_convergence_checks=False, model=model,
-    )  # fmt: skip
+        draws=200, tune=300, chains=2, cores=1, random_seed=28, model=model, **sample_kw
+    )
     w = idata["posterior"]["w"].values
     np.testing.assert_allclose(np.linalg.norm(w, axis=-1), 1.0, rtol=1e-12)
     assert centred_cosine(w_true, w.mean(axis=(0, 1))) > 0.9

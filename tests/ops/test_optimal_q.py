@@ -402,7 +402,7 @@ def test_numba_and_python_implementations_agree(monkeypatch):
                 np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12, err_msg=name)
 
 
-def test_numba_compilation_has_no_object_mode_fallback():
+def test_numba_compilation_has_no_object_mode_fallback(sample_kw):
     """A numba object-mode fallback warns "Numba will use object mode": make it an error."""
     world = pm_birl.GridWorld(size=3, n_features=2, slip=0.1, seed=0)
     demos = pm_birl.demonstrate(world, [1.0, -1.0], rng=0)
@@ -421,9 +421,8 @@ def test_numba_compilation_has_no_object_mode_fallback():
             tune=20,
             chains=1,
             random_seed=1,
-            progressbar=False,
-            compute_convergence_checks=False,
             model=model,
+            **sample_kw,
         )
     assert idata["posterior"]["w"].shape == (1, 20, 2)
 

@@ -267,17 +267,6 @@ def test_threads_sharing_one_compiled_function_keep_their_own_caches(two_worlds)
 
 
 # --- samplers -----------------------------------------------------------------------------
-SAMPLE_KW = dict(
-    draws=200,
-    tune=200,
-    chains=4,
-    cores=2,
-    random_seed=7,
-    progressbar=False,
-    compute_convergence_checks=False,
-)
-
-
 @pytest.fixture(scope="module")
 def grid_models():
     world = pm_birl.GridWorld(size=5, n_features=3, slip=0.1, seed=4, goals=[(4, 4)])
@@ -294,7 +283,9 @@ def _op_cache_flags(model):
 
 
 @pytest.mark.parametrize("sampler", ["nutpie", "pymc"])
-def test_parallel_chains_with_and_without_cache_draw_identical_samples(grid_models, sampler):
+def test_parallel_chains_with_and_without_cache_draw_identical_samples(
+    grid_models, sampler, sample_kw
+):
     """The cache must stay correct when chains run in parallel.
 
     nutpie runs the 4 chains as threads on 2 cores, sharing one compiled logp function (a
@@ -305,7 +296,16 @@ def test_parallel_chains_with_and_without_cache_draw_identical_samples(grid_mode
     assert _op_cache_flags(grid_models[False]) == {False}
     draws = {}
     for cache, model in grid_models.items():
-        idata = pm.sample(model=model, nuts_sampler=sampler, **SAMPLE_KW)
+        idata = pm.sample(
+            draws=200,
+            tune=200,
+            chains=4,
+            cores=2,
+            random_seed=7,
+            model=model,
+            nuts_sampler=sampler,
+            **sample_kw,
+        )
         draws[cache] = idata["posterior"]["w"].values
     assert draws[True].shape == (4, 200, 3)
     assert np.isfinite(draws[True]).all()
