@@ -39,3 +39,19 @@ def sample_kw():
     seed.
     """
     return MappingProxyType({"progressbar": False, "compute_convergence_checks": False})
+
+
+@pytest.fixture
+def cold_cache():
+    """An empty policy cache on the test's thread, before the test and after it.
+
+    The cache warm-starts policy iteration from the last policy it solved, so at an exact
+    tie (``w = 0``, where every policy is optimal) the policy it returns, and the gradient,
+    depend on what earlier tests left in it. A test that meets such a point and must not
+    depend on the order of the tests asks for this fixture.
+    """
+    from pm_birl.ops import clear_cache  # here: importing the package stays the tests' choice
+
+    clear_cache()
+    yield
+    clear_cache()

@@ -150,17 +150,32 @@ def test_find_map_works_on_the_preference_model(world, normalize):
     assert w[0] > w[1]  # the truth prefers f0 to f1
 
 
-def test_find_map_works_on_the_trajectory_model(world):
+def test_find_map_works_on_the_trajectory_model(world, cold_cache):
+    """MAP of the trajectory model, from a jittered start, with and without the cache.
+
+    The default start ``w = 0`` is a total tie (every policy is optimal), where the Op's
+    gradient is the successor features of whichever optimal policy the solver lands on:
+    from an empty cache it is not an ascent direction here, and L-BFGS-B's first line
+    search stops ("ABNORMAL"), while a cache warmed by earlier tests gave another policy
+    and a good step. A start off the tie is independent of the cache's state.
+    """
     from pm_birl.fitting.trajectory import sample_trajectories
     from pm_birl.likelihoods.trajectory import trajectory_model
 
     expert = pm_birl.demonstrate(world, W_TRUE, n_trajectories=4, horizon=6, rng=3)
     uniform = pm_birl.planning.uniform_policy(world)
     generated = sample_trajectories(world, uniform, n_trajectories=4, horizon=6, rng=4)
-    res = fit(trajectory_model(world, expert, generated), method="map", random_seed=0)
-    assert res.point_estimate and res.idata["posterior"]["w"].shape == (1, 1, 2)
-    assert "log_likelihood" in res.idata.children
-    assert res.w_mean()[0] > res.w_mean()[1]
+    maps = {}
+    for cache in (True, False):
+        model = trajectory_model(world, expert, generated, cache=cache)
+        res = fit(model, method="map", random_seed=0, jitter=True)
+        assert res.point_estimate and res.idata["posterior"]["w"].shape == (1, 1, 2)
+        assert "log_likelihood" in res.idata.children
+        assert bool(res.idata["optimizer_result"]["success"].values)
+        maps[cache] = res.w_mean()
+    assert maps[True][0] > maps[True][1]
+    # the MAP does not depend on the cache (up to the optimiser's tolerance)
+    np.testing.assert_allclose(maps[True], maps[False], atol=1e-4)
 
 
 def test_unknown_method_lists_the_valid_ones(model):
