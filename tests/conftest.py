@@ -55,3 +55,20 @@ def cold_cache():
     clear_cache()
     yield
     clear_cache()
+
+
+@pytest.fixture
+def no_compilation(monkeypatch):
+    """Fail the test if anything compiles or an ``OptimalQ`` node is built.
+
+    For the bad-input tests: a named error must come before any compilation.
+    """
+    from pytensor.compile import FunctionMaker
+
+    from pm_birl.ops import OptimalQ
+
+    def boom(*args, **kwargs):
+        raise AssertionError("compilation started before the input was validated")
+
+    monkeypatch.setattr(FunctionMaker, "__init__", boom)
+    monkeypatch.setattr(OptimalQ, "make_node", boom)

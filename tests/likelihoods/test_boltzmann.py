@@ -10,7 +10,6 @@ import pymc as pm
 import pytensor
 import pytest
 import xarray as xr
-from pytensor.compile import FunctionMaker
 from scipy import stats
 from scipy.special import logsumexp
 
@@ -363,17 +362,6 @@ def test_nutpie_with_data_samples_the_other_world(fitted):
 
 
 # --- bad input ------------------------------------------------------------------------------
-@pytest.fixture
-def no_compilation(monkeypatch):
-    """Fail the test if anything compiles or an OptimalQ node is built."""
-
-    def boom(*args, **kwargs):
-        raise AssertionError("compilation started before the input was validated")
-
-    monkeypatch.setattr(FunctionMaker, "__init__", boom)
-    monkeypatch.setattr(OptimalQ, "make_node", boom)
-
-
 def _bad_cases():
     g = grid()
     d = pm_birl.demonstrate(g, [1.0, -0.5, 0.2], rng=15)

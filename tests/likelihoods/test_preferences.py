@@ -4,7 +4,6 @@ import numpy as np
 import nutpie
 import pymc as pm
 import pytest
-from pytensor.compile import FunctionMaker
 from scipy import stats
 
 import pm_birl
@@ -215,14 +214,6 @@ def test_unit_gauge_fit_keeps_w_on_the_sphere(sample_kw):
 
 
 # --- bad input ----------------------------------------------------------------------------
-@pytest.fixture
-def no_compilation(monkeypatch):
-    def boom(*args, **kwargs):
-        raise AssertionError("compilation started before the input was validated")
-
-    monkeypatch.setattr(FunctionMaker, "__init__", boom)
-
-
 def _bad_cases():
     world, prefs = small()
     other = random_mdp(10, 3, 3, n_terminal=1, drop_actions=True, discount=0.9, rng=99)
