@@ -151,7 +151,11 @@ def test_fit_navigation_card(tmp_path, monkeypatch, capsys):
     for key in ("cosine", "n_vertices", "n_edges", "seconds"):
         assert isinstance(figures[key], int | float), key
     assert 3 <= figures["n_vertices"] <= 60 and figures["n_edges"] > 0
-    assert -1.0 <= figures["cosine"] <= 1.0
+    # two rounds on 60 vertices learn the behaviour, not the weights: the learned policy
+    # behaves as the rude one (distance 0.0; sociable 0.15, polite 0.93), while the weights'
+    # cosine is low (0.19) and is not asserted on
+    assert figures["closest"] == "rude" and figures["matches"] is True
+    assert figures["distances"]["rude"] < 0.05
     assert figures["experiment"]["behaviour"] == "rude"
     assert (tmp_path / "nav.png").read_bytes()[:8] == PNG_SIGNATURE
     printed = capsys.readouterr().out

@@ -205,14 +205,18 @@ def test_start_states(world, w_true):
 def test_policy_accuracy_matches_dense_reference(world, w_true):
     Q = dense_optimal_q(world, w_true)
     live = ~world.terminal
+    accs = []
     for w_est in _estimates(world, n=8, seed=13):
         pi = _dense_policy(world, w_est)
         q_pi = Q[np.arange(world.n_states), pi]
         ref = np.mean((q_pi >= Q.max(axis=1) - 1e-9)[live])
         acc = policy_accuracy(world, w_true, w_est)
         assert acc == pytest.approx(ref)
-        assert 0.0 <= acc <= 1.0
         assert (acc * live.sum()) == pytest.approx(round(acc * live.sum()))
+        accs.append(acc)
+    # the estimates are partly right, at several accuracies (measured 0.08 to 0.75): the
+    # comparison checks the counting, not only the all-right and all-wrong cases
+    assert 0.0 < min(accs) and max(accs) < 1.0 and len(set(accs)) >= 4
 
 
 @pytest.mark.parametrize(("eps", "expected"), [(1e-13, 1.0), (1e-3, 0.0)])

@@ -48,22 +48,31 @@ for _g in ("posterior", "sample_stats", "observed_data", "log_likelihood"):
 assert idata["posterior"].sizes["chain"] == CHAINS and idata["posterior"].sizes["draw"] == DRAWS
 assert world.size == SIZE and world.n_features == 4 and world.slip == 0.1
 assert len(demos) == round(0.5 * SIZE * SIZE)
-assert 0.0 <= nevd < _math.inf
-assert -1.0 <= cosine <= 1.0
-assert 0.0 <= policy_acc <= 1.0
-assert 0.0 <= ppc_fraction <= 1.0 and 0.0 <= expected_fraction <= 1.0
+# the fit recovers the reward; measured at SMALL_SIZES: nEVD 3e-6, centred cosine 0.998,
+# policy accuracy 0.96, reproduced fraction 0.64 against the true expert's 0.68
+assert nevd < 0.05, nevd  # 1 is as bad as acting at random
+assert cosine > 0.9, cosine  # unrelated weights score about 0
+assert policy_acc > 0.8, policy_acc  # the random policy scores about 1 / n_actions = 0.25
+# the posterior predictive reproduces the demonstrations about as often as the expert would
+# (uniform random actions: 0.25)
+assert abs(ppc_fraction - expected_fraction) < 0.15, (ppc_fraction, expected_fraction)
 assert _math.isfinite(loo.elpd)
 assert diagnosis.n_chains == CHAINS and diagnosis.n_draws == DRAWS
 assert set(results) == {"nevd", "policy_accuracy", "centred_cosine", "elpd_loo",
                         "ppc_fraction_reproduced", "converged"}
 _result.update({k: (bool(v) if isinstance(v, bool) else float(v)) for k, v in results.items()})
+_result["expected_fraction"] = float(expected_fraction)
 """,
     "02_navigation_behaviours.ipynb": """
 assert len(runs) == len(CASES) * SEEDS
 assert list(table.columns[:4]) == ["behaviour", "seed", "cosine", "closest"]
 assert (table["n_vertices"] <= MAX_VERTICES).all()
-assert all(-1.0 <= c <= 1.0 for c in results["median_cosine"].values())
+# every behaviour is recovered; measured median cosines 0.92 (polite), 0.93 (sociable),
+# 0.98 (rude), 1.00 (merge); unrelated weights score about 0
+assert all(c > 0.8 for c in results["median_cosine"].values()), results["median_cosine"]
 assert set(results["matched"]) == {b for b, _ in CASES}
+# and every run's learned policy behaves closest to its own behaviour (measured: all)
+assert all(n == SEEDS for n in results["matched"].values()), results["matched"]
 assert posterior.idata["posterior"].sizes["draw"] == DRAWS
 assert weights.shape[1] == 2
 _result["n_runs"] = len(runs)
@@ -76,9 +85,17 @@ for _name, _idata in fits.items():
     assert isinstance(_idata, _xr.DataTree), _name
     assert _idata["posterior"]["w"].dims == ("chain", "draw", "feature"), _name
 assert fits["BIRL + PolicyWalk"]["posterior"].sizes["draw"] == 5 * DRAWS
-assert ((scores["nEVD"] >= 0) & (scores["nEVD"] <= 1)).all()
 assert (scores["seconds"] > 0).all()
-assert set(loss) == set(_methods) and all(0.0 <= r.mean <= 1.0 for r in loss.values())
+assert set(loss) == set(_methods)
+# the methods that fit the reward directly recover it; measured at SMALL_SIZES: nEVD at
+# most 4.3e-4, posterior nEVD at most 7.3e-4, centred cosine at least 0.94 (AVRIL)
+_direct = _methods[:4]
+assert (scores.loc[_direct, "nEVD"] < 0.05).all(), scores["nEVD"]
+assert all(loss[_m].mean < 0.05 for _m in _direct), {_m: loss[_m].mean for _m in _direct}
+assert (scores.loc[_direct, "centred cosine"] > 0.8).all(), scores["centred cosine"]
+# and no method is worse than acting at random (nEVD 1)
+assert (scores["nEVD"] <= 1).all(), scores["nEVD"]
+assert all(r.mean <= 1.0 for r in loss.values()), {_m: r.mean for _m, r in loss.items()}
 _result["nevd"] = {k: float(v) for k, v in scores["nEVD"].items()}
 """,
 }
@@ -145,9 +162,10 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
     assert result["executable"] == sys.executable
     assert result["prefix"] == sys.prefix
     if path.name == "01_gridworld_boltzmann.ipynb":
-        assert 0.0 <= result["nevd"]
-        assert -1.0 <= result["centred_cosine"] <= 1.0
-        assert 0.0 <= result["ppc_fraction_reproduced"] <= 1.0
+        # the figures the check cell asserted on reach the test (see its comments)
+        assert result["nevd"] < 0.05 and result["centred_cosine"] > 0.9
+        assert result["policy_accuracy"] > 0.8
+        assert abs(result["ppc_fraction_reproduced"] - result["expected_fraction"]) < 0.15
     if path.name == "02_navigation_behaviours.ipynb":
         assert result["n_runs"] == 4  # polite, sociable, rude, merge at one seed
     if path.name == "03_method_comparison.ipynb":

@@ -150,14 +150,16 @@ def test_diagnosis_and_metrics(result):
     assert set(result.metrics) == {"nevd", "evd", "policy_accuracy", "cosine"}
     for key, value in result.metrics.items():
         assert math.isfinite(value), key
-    assert 0.0 <= result.metrics["policy_accuracy"] <= 1.0
-    assert -1.0 <= result.metrics["cosine"] <= 1.0
-    assert result.metrics["nevd"] >= 0.0
+    # the tiny fit recovers the reward (measured: nEVD 0, policy accuracy 1, cosine 1); a
+    # random policy scores nEVD 1 and accuracy about 1/4 (four actions)
+    assert result.metrics["nevd"] < 0.05
+    assert result.metrics["policy_accuracy"] > 0.9
+    # with two features the centred cosine is +1 or -1: the fit orders them as the truth
+    assert result.metrics["cosine"] == pytest.approx(1.0)
 
 
 def test_timings(result):
     assert result.seconds > 0
-    assert result.sample_seconds is not None
     assert 0 < result.sample_seconds <= result.seconds
 
 
@@ -236,7 +238,9 @@ def test_every_likelihood_and_method_is_scored_alike(settings, tmp_path):
     out = result.to_dict()
     assert out["method"] == exp.fit_method and out["likelihood"] == exp.likelihood
     assert out["rhat_max"] is None and out["ok"] is None
-    assert 0.0 <= out["nevd"] <= 1.0 and -1.0 <= out["cosine"] <= 1.0
+    # every method recovers the tiny world's reward (measured: nEVD 0 and cosine 1 in all
+    # four); with two features the centred cosine is +1 or -1
+    assert out["nevd"] < 0.05 and out["cosine"] == pytest.approx(1.0)
     assert len(out["w_mean"]) == 2
     json.dumps(out)
     assert result.summary().shape[0] == 2

@@ -178,7 +178,8 @@ def test_result_to_dict_and_plot(small_result, tmp_path):
     assert d["n_vertices"] == r.graph.n_states <= 60
     assert set(d["metrics"]) == {"learned", "demonstrated", "polite", "sociable", "rude"}
     assert set(r.distances) == {"polite", "sociable", "rude"}
-    assert -1.0 <= r.cosine <= 1.0
+    # the fit recovers the rude weights (measured cosine 0.98; unrelated weights score ~0)
+    assert r.cosine > 0.9
     assert r.seconds >= r.fit_seconds > 0
     assert r.fit.history.sizes["iteration"] == 3
     out = r.plot(tmp_path / "nav.png")
