@@ -73,9 +73,21 @@ print(found, compiled)
     assert compiled == 0  # ... but none is compiled until it is first called
 
 
-@pytest.mark.parametrize("name", ["metrics", "GridWorld", "fit", "diagnose"])
-def test_each_public_name_resolves_on_first_use(name):
+@pytest.mark.parametrize(
+    ("name", "home"),
+    [
+        ("metrics", "pm_birl.metrics"),
+        ("GridWorld", "pm_birl.worlds.grid"),
+        ("fit", "pm_birl.fitting.fit"),
+        ("diagnose", "pm_birl.diagnostics"),
+    ],
+)
+def test_each_public_name_resolves_on_first_use(name, home):
+    import importlib
+
     import pm_birl
 
-    assert getattr(pm_birl, name) is not None
+    module = importlib.import_module(home)
+    expected = module if name == "metrics" else getattr(module, name)
+    assert getattr(pm_birl, name) is expected  # the defining module's object, not a copy
     assert name in dir(pm_birl)

@@ -8,7 +8,7 @@ import pytensor
 import pytensor.tensor as pt
 import pytest
 from pytensor.compile.mode import Mode
-from pytensor.gradient import NullTypeGradError, verify_grad
+from pytensor.gradient import DisconnectedInputError, NullTypeGradError, verify_grad
 from pytensor.link.numba.dispatch.basic import numba_funcify_and_cache_key
 from pytensor.link.numba.linker import NumbaLinker
 
@@ -206,8 +206,12 @@ def test_gradient_with_respect_to_the_world_is_not_implemented():
         pt.grad(Q.sum(), world[0])
     with pytest.raises(NullTypeGradError, match="transitions"):
         pt.grad(Q.sum(), world[3])
-    # the integer and boolean structure is disconnected
-    assert pt.grad(Q.sum(), world[1], disconnected_inputs="ignore") is not None
+    # the integer and boolean structure is disconnected: an error by default, zeros if ignored
+    for i in (1, 2, 4, 5):  # indptr, indices, action_mask, terminal
+        with pytest.raises(DisconnectedInputError):
+            pt.grad(Q.sum(), world[i])
+    g = pt.grad(Q.sum(), world[1], disconnected_inputs="ignore")
+    np.testing.assert_array_equal(g.eval({world[1]: mdp.indptr}), np.zeros(mdp.indptr.shape))
 
 
 def test_non_contiguous_inputs():
