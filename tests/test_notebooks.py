@@ -87,15 +87,12 @@ for _name, _idata in fits.items():
 assert fits["BIRL + PolicyWalk"]["posterior"].sizes["draw"] == 5 * DRAWS
 assert (scores["seconds"] > 0).all()
 assert set(loss) == set(_methods)
-# the methods that fit the reward directly recover it; measured at SMALL_SIZES: nEVD at
-# most 4.3e-4, posterior nEVD at most 7.3e-4, centred cosine at least 0.94 (AVRIL)
-_direct = _methods[:4]
-assert (scores.loc[_direct, "nEVD"] < 0.05).all(), scores["nEVD"]
-assert all(loss[_m].mean < 0.05 for _m in _direct), {_m: loss[_m].mean for _m in _direct}
-assert (scores.loc[_direct, "centred cosine"] > 0.8).all(), scores["centred cosine"]
-# and no method is worse than acting at random (nEVD 1)
-assert (scores["nEVD"] <= 1).all(), scores["nEVD"]
-assert all(r.mean <= 1.0 for r in loss.values()), {_m: r.mean for _m, r in loss.items()}
+# every method recovers the reward (nEVD 1 is acting at random, unrelated weights have
+# cosine about 0); measured at SMALL_SIZES: nEVD at most 4.3e-4, posterior nEVD at most
+# 7.3e-4, centred cosine at least 0.94 (AVRIL; trajectory-sample 0.9995 at 20 rounds)
+assert (scores["nEVD"] < 0.05).all(), scores["nEVD"]
+assert all(r.mean < 0.05 for r in loss.values()), {_m: r.mean for _m, r in loss.items()}
+assert (scores["centred cosine"] > 0.8).all(), scores["centred cosine"]
 _result["nevd"] = {k: float(v) for k, v in scores["nEVD"].items()}
 """,
 }
