@@ -27,7 +27,7 @@ from pytensor.link.numba.dispatch.basic import numba_njit, register_funcify_and_
 from pytensor.tensor.type import tensor
 
 from pm_birl._validation import check_discount, check_int, check_positive
-from pm_birl.errors import ParameterError
+from pm_birl.errors import WorldError
 from pm_birl.mdp import CompiledMDP, MDPArrays
 from pm_birl.ops import _tls, policy_cache
 from pm_birl.planning import DENSE_MAX_STATES
@@ -89,7 +89,7 @@ class OptimalQ(Op):
         dense_max_states: int = DENSE_MAX_STATES,
         tol: float = 1e-12,
     ):
-        self.discount = check_discount(discount, error=ParameterError)
+        self.discount = check_discount(discount, error=WorldError)
         self.cache = bool(cache)
         self.dense_max_states = check_int("dense_max_states", dense_max_states, lower=0)
         self.tol = check_positive("tol", tol)
