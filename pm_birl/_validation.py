@@ -16,7 +16,9 @@ from pm_birl.errors import ParameterError, PMBirlError
 __all__ = [
     "as_finite_float_array",
     "as_index_array",
+    "MAX_MAGNITUDE",
     "check_discount",
+    "check_magnitude",
     "check_positive",
     "check_fraction",
     "check_int",
@@ -28,6 +30,32 @@ __all__ = [
     "is_real",
     "check_weights",
 ]
+
+
+#: Largest magnitude of a feature, a reward weight, a prior scale or a fixed ``beta``.
+#: With each capped at ``C``, ``|Q*| <= K C**2 / (1 - discount)`` and ``1 - discount >=
+#: 2**-53`` in float64, so ``beta |Q*| <= K C**3 2**53 ~ K 9e165`` stays far below the
+#: float64 limit (~1.8e308) that a larger cap (``C = 1e100`` gives ``1e316``) would cross.
+MAX_MAGNITUDE = 1e50
+
+
+def check_magnitude(name: str, value, *, error: type[PMBirlError] = ParameterError):
+    """Return ``value`` (a number or an array), refusing a magnitude above MAX_MAGNITUDE.
+
+    ``value`` is assumed finite (checked before). The message names the argument, the
+    first offending value (and index, for an array) and the bound.
+    """
+    arr = np.abs(np.asarray(value, dtype=np.float64))
+    big = arr > MAX_MAGNITUDE
+    if big.any():
+        where = "" if arr.ndim == 0 else str(list(_first_index(big)))
+        shown = np.asarray(value, dtype=np.float64)[_first_index(big) if arr.ndim else ()]
+        raise error(
+            f"`{name}`{where} = {float(shown):g} is too large: magnitudes must be <= "
+            f"{MAX_MAGNITUDE:g} (pm_birl._validation.MAX_MAGNITUDE, the cap on features, "
+            "weights, prior scales and beta that keeps beta * Q* finite)"
+        )
+    return value
 
 
 def _first_index(mask: np.ndarray) -> tuple[int, ...]:
@@ -119,6 +147,7 @@ def is_real(value) -> bool:
 def check_weights(name: str, w, feature_names) -> np.ndarray:
     """Reward weights ``w`` as a finite float array with one entry per feature name."""
     w = as_finite_float_array(name, w, ndim=1, error=ParameterError)
+    check_magnitude(name, w)
     names = list(feature_names)
     if w.shape[0] != len(names):
         raise ParameterError(

@@ -31,7 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 import xarray as xr
 
-from pm_birl._validation import as_finite_float_array, check_discount
+from pm_birl._validation import as_finite_float_array, check_discount, check_magnitude
 from pm_birl.errors import WorldError
 
 __all__ = ["CompiledMDP", "MDPArrays", "ROW_SUM_TOL"]
@@ -95,7 +95,9 @@ class CompiledMDP:
     Raises
     ------
     WorldError
-        For any malformed array; see :mod:`pm_birl.errors`.
+        For any malformed array (see :mod:`pm_birl.errors`), a feature of magnitude above
+        :data:`~pm_birl._validation.MAX_MAGNITUDE`, and a world whose every state is
+        terminal.
     """
 
     indptr: np.ndarray
@@ -112,6 +114,7 @@ class CompiledMDP:
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         features = as_finite_float_array("features", self.features, ndim=3, error=WorldError)
+        check_magnitude("features", features, error=WorldError)
         S, A, K = features.shape
         if S == 0 or A == 0 or K == 0:
             raise WorldError(
@@ -209,6 +212,13 @@ class CompiledMDP:
                 f"state {s} has no outgoing edge (no available action) and is not terminal; "
                 "give it a controller or mark it terminal"
             )
+        if term.all():
+            # nothing to decide: no demonstration, rollout or policy exists in such a world,
+            # so it is refused here, once, rather than in every function that takes a world
+            raise WorldError(
+                f"`terminal` marks all {S} states terminal: a world needs at least one "
+                "non-terminal state (with an available action) to act in"
+            )
 
         names = (
             [f"f{k}" for k in range(K)] if self.feature_names is None else list(self.feature_names)
@@ -221,8 +231,6 @@ class CompiledMDP:
 
         if self.start_states is None:
             starts = np.flatnonzero(~term).astype(np.int64)
-            if starts.size == 0:
-                starts = np.arange(S, dtype=np.int64)
         else:
             starts = np.asarray(self.start_states)
             if starts.ndim != 1 or starts.size == 0 or not np.issubdtype(starts.dtype, np.integer):

@@ -12,7 +12,7 @@ import pymc as pm
 import pytensor.tensor as pt
 from pytensor.tensor.variable import TensorVariable
 
-from pm_birl._validation import check_positive
+from pm_birl._validation import check_magnitude, check_positive
 from pm_birl.errors import ParameterError
 
 __all__ = ["PRIORS", "weight_prior", "rationality"]
@@ -71,7 +71,7 @@ def weight_prior(
     # a NumPy float64, not a Python float: PyTensor turns a Python float that is exact in
     # float32 (1.5, 2.0, ...) into a float32 constant, and the prior's normalising constant
     # (log sigma, log b, log(2 scale)) would then be computed in float32 precision
-    scale = np.float64(check_positive("prior_scale", scale))
+    scale = np.float64(check_magnitude("prior_scale", check_positive("prior_scale", scale)))
     kind = prior.lower()
     if kind == "normal":
         return pm.Normal(name, mu=0.0, sigma=scale, dims=dims)
@@ -80,16 +80,59 @@ def weight_prior(
     return pm.Uniform(name, lower=-scale, upper=scale, dims=dims)
 
 
+def _support_is_positive(dist) -> bool:
+    """Whether the distribution ``dist`` puts all its mass on ``[0, inf)``.
+
+    PyMC gives a distribution on the positive reals the log transform (Gamma, HalfNormal,
+    LogNormal, Exponential, HalfCauchy, HalfStudentT, InverseGamma, Weibull, ...); an
+    interval one (Uniform, Truncated) is positive when its constant lower bound is >= 0.
+    """
+    from pymc.distributions.transforms import _default_transform
+    from pymc.logprob.transforms import IntervalTransform, LogTransform
+    from pytensor.tensor.exceptions import NotScalarConstantError
+
+    transform = _default_transform(dist.owner.op, dist)
+    if isinstance(transform, LogTransform):
+        return True
+    if isinstance(transform, IntervalTransform):
+        lower, _ = transform.args_fn(*dist.owner.inputs)
+        if lower is None:
+            return False
+        try:
+            return float(pt.get_underlying_scalar_constant_value(lower)) >= 0.0
+        except NotScalarConstantError:
+            return False
+    return False
+
+
 def rationality(beta, *, name: str = "beta"):
     """The rationality ``beta``: a fixed positive number, or a prior to register as ``name``.
 
-    ``beta`` may be a float > 0, or an unnamed positive distribution such as
-    ``pm.Gamma.dist(alpha=2, beta=0.5)`` or ``pm.HalfNormal.dist(5)``.
+    ``beta`` may be a float in ``(0, MAX_MAGNITUDE]``, or an unnamed scalar distribution on
+    the positive reals, such as ``pm.Gamma.dist(alpha=2, beta=0.5)``,
+    ``pm.HalfNormal.dist(5)``, ``pm.LogNormal.dist()``, ``pm.Exponential.dist(1)`` or
+    ``pm.Truncated.dist(pm.Normal.dist(5, 2), lower=0)`` (a constant lower bound >= 0).
+
+    Raises
+    ------
+    ParameterError
+        For a fixed ``beta`` that is not a finite number > 0 or exceeds
+        :data:`~pm_birl._validation.MAX_MAGNITUDE`, and for a prior that is not scalar or
+        whose support is not positive (``pm.Normal.dist()``, ``pm.StudentT.dist(3)``).
     """
     if _is_dist(beta):
         if beta.type.ndim != 0:
             raise ParameterError(
                 f"a `beta` prior must be a scalar distribution, got shape ndim {beta.type.ndim}"
             )
+        if not _support_is_positive(beta):
+            raise ParameterError(
+                f"a `beta` prior must be a distribution on the positive reals, got "
+                f"{type(beta.owner.op).__name__.removesuffix('RV')} (support not positive); "
+                "use e.g. pm.Gamma.dist(2, 0.5), pm.HalfNormal.dist(5), pm.LogNormal.dist() "
+                "or pm.Truncated.dist(..., lower=0)"
+            )
         return pm.modelcontext(None).register_rv(beta, name)
-    return pt.constant(check_positive("beta", beta), name=name, dtype="float64")
+    value = check_positive("beta", beta)
+    check_magnitude("beta", value)
+    return pt.constant(value, name=name, dtype="float64")

@@ -130,6 +130,32 @@ def test_a_non_terminal_state_without_an_available_action_is_refused():
     assert CompiledMDP(**kw).terminal[1]
 
 
+def test_a_world_whose_every_state_is_terminal_is_refused():
+    # issue 9: such a world was accepted and `demonstrate` then failed in numpy
+    kw = base(
+        terminal=np.ones(3, dtype=bool),
+        action_mask=np.zeros((3, 2), dtype=bool),
+        indptr=np.zeros(7, dtype=np.int64),
+        indices=np.zeros(0, dtype=np.int64),
+        probs=np.zeros(0),
+    )
+    with pytest.raises(WorldError, match=r"`terminal` marks all 3 states terminal.*non-terminal"):
+        CompiledMDP(**kw)
+
+
+@pytest.mark.parametrize("value", [1e306, -1e51])
+def test_features_too_large_for_a_finite_q_are_refused(value):
+    # issue 9: features of 1e306 overflowed Q* silently
+    features = base()["features"].copy()
+    features[1, 0, 1] = value
+    with pytest.raises(
+        WorldError, match=r"`features`\[1, 0, 1\] = .* is too large: magnitudes must be <= 1e\+50"
+    ):
+        CompiledMDP(**base(features=features))
+    features[1, 0, 1] = 1e50  # the bound itself is fine
+    assert CompiledMDP(**base(features=features)).features[1, 0, 1] == 1e50
+
+
 @pytest.mark.parametrize("bad", [3, 7, -1])
 def test_a_successor_index_out_of_range_is_refused(bad):
     msg = refused(rf"`indices`\[2\] = {bad} is not a state", indices=np.array([0, 1, bad, 0]))

@@ -125,6 +125,64 @@ def test_a_non_positive_rationality_is_refused(beta):
         rationality(beta)
 
 
+@pytest.mark.parametrize(
+    "dist",
+    [
+        pm.Normal.dist(),
+        pm.StudentT.dist(3),
+        pm.Uniform.dist(-1, 1),
+        pm.Truncated.dist(pm.Normal.dist(), lower=-1),
+        pm.Truncated.dist(pm.Normal.dist(), upper=4),
+    ],
+)
+def test_a_rationality_prior_without_positive_support_is_refused(dist):
+    # issue 9: beta=pm.Normal.dist() was accepted although beta must be positive
+    with pm.Model() as model:
+        with pytest.raises(
+            ParameterError,
+            match=r"a `beta` prior must be a distribution on the positive reals, got \w+ "
+            r"\(support not positive\); use e.g. pm.Gamma.dist",
+        ):
+            rationality(dist)
+    assert model.free_RVs == []
+
+
+@pytest.mark.parametrize(
+    "dist",
+    [
+        pm.HalfNormal.dist(5),
+        pm.LogNormal.dist(),
+        pm.Exponential.dist(1),
+        pm.HalfCauchy.dist(1),
+        pm.InverseGamma.dist(2, 1),
+        pm.Weibull.dist(2, 1),
+        pm.Uniform.dist(0.5, 10),
+        pm.Truncated.dist(pm.Normal.dist(5, 2), lower=0),
+    ],
+)
+def test_rationality_priors_on_the_positive_reals_are_accepted(dist):
+    with pm.Model() as model:
+        rationality(dist)
+    assert [v.name for v in model.free_RVs] == ["beta"]
+
+
+@pytest.mark.parametrize("name", PRIORS)
+def test_a_prior_scale_too_large_for_a_finite_logp_is_refused(name):
+    # issue 9: prior="uniform", prior_scale=1e308 gave a NaN logp everywhere
+    with pm.Model(coords={"feature": NAMES}) as model:
+        with pytest.raises(
+            ParameterError,
+            match=r"`prior_scale` = 1e\+308 is too large: magnitudes must be <= 1e\+50",
+        ):
+            weight_prior("w", name, scale=1e308, n_features=3)
+    assert model.free_RVs == []
+
+
+def test_a_fixed_rationality_too_large_is_refused():
+    with pytest.raises(ParameterError, match=r"`beta` = 1e\+306 is too large"):
+        rationality(1e306)
+
+
 def test_a_non_scalar_rationality_prior_is_refused():
     with pm.Model() as model:
         with pytest.raises(ParameterError, match="scalar"):

@@ -5,7 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from pm_birl._validation import check_probability, check_real
+from pm_birl._validation import (
+    MAX_MAGNITUDE,
+    check_magnitude,
+    check_probability,
+    check_real,
+    check_weights,
+)
 from pm_birl.errors import ParameterError, WorldError
 
 
@@ -33,3 +39,26 @@ def test_check_probability_ends_open_as_asked():
         check_probability("p", math.nan)
     with pytest.raises(WorldError, match=r"`p` must be a number in \[0, 1\], got True"):
         check_probability("p", True, error=WorldError)
+
+
+def test_check_magnitude_names_the_value_index_and_bound():
+    assert check_magnitude("x", MAX_MAGNITUDE) == MAX_MAGNITUDE
+    with pytest.raises(
+        ParameterError, match=r"`x` = -2e\+50 is too large: magnitudes must be <= 1e\+50"
+    ):
+        check_magnitude("x", -2e50)
+    with pytest.raises(WorldError, match=r"`a`\[1, 0\] = 1e\+306 is too large"):
+        check_magnitude("a", np.array([[0.0, 1.0], [1e306, 0.0]]), error=WorldError)
+
+
+def test_weights_too_large_for_a_finite_q_are_refused():
+    # issue 9: weights of 1e306 overflowed Q* silently (planning, demonstrate, metrics)
+    import pm_birl
+
+    world = pm_birl.GridWorld(size=3, n_features=2)
+    with pytest.raises(ParameterError, match=r"`w`\[0\] = 1e\+306 is too large"):
+        check_weights("w", [1e306, 0.0], ["f0", "f1"])
+    with pytest.raises(ParameterError, match=r"`w`\[1\] = 1e\+306 is too large"):
+        pm_birl.optimal_q(world, np.array([0.0, 1e306]))
+    with pytest.raises(ParameterError, match=r"`w`\[1\] = 1e\+306 is too large"):
+        pm_birl.demonstrate(world, np.array([0.0, 1e306]), rng=0)

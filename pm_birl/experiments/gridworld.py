@@ -29,12 +29,12 @@ from typing import Annotated, Any, ClassVar
 import numpy as np
 from pydantic import BeforeValidator, Field, Strict, model_validator
 
+from pm_birl._validation import MAX_MAGNITUDE
 from pm_birl.data import demonstrate, rank_by_return, rollouts
 from pm_birl.diagnostics import diagnose
 from pm_birl.errors import ParameterError
 from pm_birl.experiments.results import ExperimentResult
 from pm_birl.experiments.schema import (
-    POSITIVE,
     UNIT,
     CardKey,
     Config,
@@ -53,6 +53,7 @@ from pm_birl.likelihoods.preferences import preference_model
 from pm_birl.metrics import posterior_metrics
 from pm_birl.priors import PRIORS
 from pm_birl.worlds import GridWorld
+from pm_birl.worlds.grid import check_grid_memory
 
 __all__ = [
     "NUTS_SAMPLERS",
@@ -120,6 +121,8 @@ _FitOptions = Annotated[
     Expect("a mapping of option names to numbers, strings or booleans"),
 ]
 _COUNT = integer(1)
+#: A positive scale (beta, prior_scale) within the cap that keeps beta * Q* finite.
+_SCALE = number(f"a finite number > 0 and <= {MAX_MAGNITUDE:g}", gt=0.0, le=MAX_MAGNITUDE)
 
 #: Card tables and keys -> the fields they set (see :mod:`pm_birl.experiments.cards`);
 #: ``world.seed`` and ``sampler.random_seed`` both set ``seed``.
@@ -250,10 +253,10 @@ class GridworldExperiment(Config):
     ) = 0.5
     n_trajectories: optional(_COUNT, "the state-coverage design") = None
     horizon: optional(_COUNT, "the state-coverage design") = None
-    expert_beta: optional(POSITIVE, "the optimal expert") = None
-    beta: POSITIVE = 5.0
+    expert_beta: optional(_SCALE, "the optimal expert") = None
+    beta: _SCALE = 5.0
     prior: choice(tuple(PRIORS)) = "normal"
-    prior_scale: POSITIVE = 1.0
+    prior_scale: _SCALE = 1.0
     w_true: optional(
         finite_numbers("a non-empty 1-D sequence of finite numbers, one per feature"),
         "drawn from N(0, 1) with the seed",
@@ -287,6 +290,7 @@ class GridworldExperiment(Config):
     @model_validator(mode="after")
     def _consistent(self) -> GridworldExperiment:
         """Checks between fields (raise ParameterError, never a pydantic error)."""
+        check_grid_memory(self.size, self.n_features)  # so a card of size 1e9 never loads
         if self.mass_matrix is not None and self.nuts_sampler not in (None, "nutpie"):
             raise ParameterError(
                 f"`mass_matrix` = {self.mass_matrix!r} is a nutpie setting, but `nuts_sampler` "

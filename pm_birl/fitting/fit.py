@@ -18,6 +18,7 @@ import time
 import pymc as pm
 import xarray as xr
 
+from pm_birl._validation import check_int
 from pm_birl.diagnostics import diagnose
 from pm_birl.errors import ParameterError
 from pm_birl.fitting.advi import ADVI_DRAWS, ADVI_N, fit_advi
@@ -39,6 +40,18 @@ def _check_method(method) -> str:
     if not isinstance(method, str) or method not in METHODS:
         raise ParameterError(f"`method` must be one of {METHODS}, got {method!r}")
     return method
+
+
+#: The sampler counts of the MCMC methods and the least value each may take.
+_MCMC_COUNTS = {"draws": 1, "tune": 0, "chains": 1, "cores": 1}
+
+
+def _check_mcmc_counts(kwargs: dict) -> None:
+    """Refuse a ``draws``, ``tune``, ``chains`` or ``cores`` that is not an int in range,
+    before anything is compiled (``draws=0`` would otherwise fail after sampling)."""
+    for name, lower in _MCMC_COUNTS.items():
+        if name in kwargs and not (name == "cores" and kwargs[name] is None):
+            check_int(name, kwargs[name], lower=lower)
 
 
 def _mark(idata: xr.DataTree, method: str, *, point: bool) -> xr.DataTree:
@@ -118,8 +131,10 @@ def fit(
     ------
     ParameterError
         For an unknown ``method`` (the valid ones are listed), a ``model`` that is not a
-        ``pm.Model``, a model without the weight variable ``w``, and the methods' own
-        input errors.
+        ``pm.Model``, a model without the weight variable ``w``, for ``"nuts"`` and
+        ``"policy_walk"`` a ``draws``, ``chains`` or ``cores`` that is not an int >= 1 or
+        a ``tune`` that is not an int >= 0 (checked before compiling), and the methods'
+        own input errors.
     """
     method = _check_method(method)
     if not isinstance(model, pm.Model):
@@ -133,6 +148,8 @@ def fit(
         )
     if not isinstance(progressbar, bool):
         raise ParameterError(f"`progressbar` must be True or False, got {progressbar!r}")
+    if method in MCMC_METHODS:
+        _check_mcmc_counts(kwargs)
     start = time.perf_counter()
     idata = _DISPATCH[method](model, random_seed, progressbar, dict(kwargs))
     idata = _mark(idata, method, point=method == "map")

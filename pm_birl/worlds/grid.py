@@ -25,9 +25,41 @@ from pm_birl.errors import ParameterError, WorldError
 from pm_birl.worlds.compile import compile_arrays, graph_from_mdp
 from pm_birl.worlds.graph import ControllerGraph
 
-__all__ = ["GridWorld"]
+__all__ = ["GridWorld", "MAX_WORLD_BYTES", "check_grid_memory", "grid_bytes"]
 
 logger = logging.getLogger(__name__)
+
+#: Largest memory, in bytes, that the arrays of one GridWorld may need (4 GiB).
+MAX_WORLD_BYTES = 4 * 2**30
+
+
+def grid_bytes(size: int, n_features: int) -> int:
+    """Bytes the arrays of ``GridWorld(size, n_features)`` need while it is built.
+
+    ``S = size**2`` states, ``A = 4`` actions, ``K = n_features``: the one-hot ``(S, K)``
+    and the ``(S, A, K)`` features (held about three times while compiled and copied), and
+    ``16 S`` transitions of 8-byte values, rows and columns (COO, then CSR, then copies).
+    A planner solve needs ``(S, A, K)`` successor features on top of that.
+    """
+    S = size * size
+    return 8 * S * (n_features + 3 * 4 * n_features + 16 * 3 * 2)
+
+
+def check_grid_memory(size: int, n_features: int, *, error=ParameterError) -> int:
+    """Return :func:`grid_bytes`, refusing a world above :data:`MAX_WORLD_BYTES`.
+
+    Called before anything is allocated, so that ``size = 1000000000`` is refused with the
+    memory it would need rather than dying in a ``MemoryError``.
+    """
+    need = grid_bytes(size, n_features)
+    if need > MAX_WORLD_BYTES:
+        raise error(
+            f"a GridWorld of `size` = {size} ({size * size} states) and `n_features` = "
+            f"{n_features} would need about {need / 2**30:.3g} GiB for its arrays, above the "
+            f"limit of {MAX_WORLD_BYTES / 2**30:g} GiB (pm_birl.worlds.grid.MAX_WORLD_BYTES)"
+        )
+    return need
+
 
 #: Row and column offsets of the actions up, right, down, left.
 _MOVES = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]], dtype=np.int64)
@@ -58,7 +90,9 @@ class GridWorld(ControllerGraph):
     Raises
     ------
     ParameterError
-        For a bad ``size``, ``n_features``, ``slip`` or ``seed``.
+        For a bad ``size``, ``n_features``, ``slip`` or ``seed``, or a ``size`` and
+        ``n_features`` whose arrays would need more than :data:`MAX_WORLD_BYTES` (the
+        message says how much), checked before anything is allocated.
     WorldError
         For a discount outside ``[0, 1)`` or a goal outside the grid.
 
@@ -99,6 +133,7 @@ class GridWorld(ControllerGraph):
         slip = check_probability("slip", slip, open_high=True)
         if seed is not None:
             seed = check_int("seed", seed, lower=0)
+        check_grid_memory(size, K)
         S = size * size
         goal_idx = self._goal_indices(goals, size)
 

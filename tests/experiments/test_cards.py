@@ -198,6 +198,8 @@ def test_either_seed_sets_the_seed(tmp_path):
         ("coverage = 0.75", "coverage = 0.5\nhorizon = 3", r"demonstrations\.horizon = 3"),
         ("random_seed = 3", "random_seed = 4", r"sampler\.random_seed = 4 differs from world"),
         ("weights = [1, -0.5]", "weights = [1, -0.5, 2]", r"truth\.weights.*n_features = 2"),
+        # issue 9: this card loaded, then died in a MemoryError
+        ("size = 4", "size = 1000000000", r"would need about .* GiB .* above the limit of 4 GiB"),
     ],
 )
 def test_bad_entry_raises_card_error(tmp_path, old, new, pattern):

@@ -104,6 +104,12 @@ def test_trajectory_design():
         ({"n_trajectories": 3, "horizon": 5}, "coverage"),
         ({"horizon": 5}, "horizon"),
         ({"coverage": None}, "coverage"),
+        # issue 9: sizes whose world cannot fit in memory, scales that overflow beta * Q*
+        ({"size": 1_000_000_000}, "size"),
+        ({"n_features": 10**9}, "size"),
+        ({"prior_scale": 1e308}, "prior_scale"),
+        ({"beta": 1e306}, "beta"),
+        ({"expert_beta": 1e306}, "expert_beta"),
     ],
 )
 def test_bad_settings_raise_a_named_error(kwargs, name):

@@ -1,5 +1,7 @@
 """pm_birl.fit: dispatch, the FitResult form of every method, the MAP flag, bad input."""
 
+import importlib
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -197,6 +199,31 @@ def test_bad_model_and_arguments_raise(world, model):
         fit(model, method="advi", n_draws=0)
     with pytest.raises(ParameterError, match="`random_seed`"):
         fit(model, method="advi", random_seed=-1)
+
+
+@pytest.mark.parametrize("method", ["nuts", "policy_walk"])
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"draws": 0}, r"`draws` must be an int >= 1, got 0"),
+        ({"draws": 10.0}, r"`draws` must be an int >= 1, got 10.0"),
+        ({"draws": True}, r"`draws` must be an int >= 1, got True"),
+        ({"tune": -1}, r"`tune` must be an int >= 0, got -1"),
+        ({"chains": 0}, r"`chains` must be an int >= 1, got 0"),
+        ({"cores": 0}, r"`cores` must be an int >= 1, got 0"),
+    ],
+)
+def test_bad_sampler_counts_are_refused_before_dispatch(
+    model, monkeypatch, method, kwargs, message
+):
+    # issue 9: fit(model, draws=0) compiled, sampled, then failed in numpy
+    def never(*args):
+        raise AssertionError("the method ran: the counts were not checked first")
+
+    dispatch = importlib.import_module("pm_birl.fitting.fit")._DISPATCH  # the module, not `fit`
+    monkeypatch.setitem(dispatch, method, never)
+    with pytest.raises(ParameterError, match=message):
+        fit(model, method=method, **kwargs)
 
 
 def test_avril_refuses_models_it_cannot_read(world):

@@ -13,6 +13,7 @@ from pytensor.link.numba.dispatch.basic import numba_funcify_and_cache_key
 from pytensor.link.numba.linker import NumbaLinker
 
 import pm_birl
+from pm_birl.errors import WorldError
 from pm_birl.mdp import CompiledMDP
 from pm_birl.ops import OptimalQ, mdp_tensors, optimal_q, optimal_q_and_psi
 from pm_birl.testing import dense_optimal_q, random_mdp, tie_free_weights
@@ -338,7 +339,7 @@ def test_make_node_casts_safe_dtypes():
 
 def test_discount_outside_unit_interval_is_refused():
     for bad in (1.0, -0.1, 1.5):
-        with pytest.raises(ValueError, match="discount"):
+        with pytest.raises(WorldError, match=r"`discount` must lie in \[0, 1\)"):
             OptimalQ(bad)
 
 

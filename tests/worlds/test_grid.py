@@ -1,5 +1,7 @@
 """GridWorld: moves, slips, walls, cell types, lazy graph, planning."""
 
+import re
+
 import networkx as nx
 import numpy as np
 import pytest
@@ -8,6 +10,7 @@ from pm_birl import planning
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.testing import dense_optimal_q, dense_transitions
 from pm_birl.worlds import ControllerGraph, GridWorld
+from pm_birl.worlds.grid import MAX_WORLD_BYTES, grid_bytes
 
 UP, RIGHT, DOWN, LEFT = range(4)
 
@@ -204,6 +207,33 @@ def test_bad_parameters(kwargs, error, match):
     kwargs = {"size": 3, **kwargs}
     with pytest.raises(error, match=match):
         GridWorld(**kwargs)
+
+
+@pytest.mark.parametrize(("size", "n_features"), [(1_000_000_000, 4), (20_000, 4), (64, 10**6)])
+def test_a_grid_too_large_for_memory_is_refused_before_allocation(size, n_features):
+    # issue 9: a card with size = 1000000000 died in a MemoryError
+    need = grid_bytes(size, n_features) / 2**30
+    assert need > MAX_WORLD_BYTES / 2**30
+    with pytest.raises(
+        ParameterError,
+        match=rf"a GridWorld of `size` = {size} \({size * size} states\) and `n_features` = "
+        rf"{n_features} would need about {re.escape(f'{need:.3g}')} GiB for its arrays, above "
+        r"the limit of 4 GiB",
+    ):
+        GridWorld(size=size, n_features=n_features)
+
+
+def test_the_memory_estimate_covers_the_arrays_of_a_grid():
+    world = GridWorld(size=16, n_features=3)
+    m = planning.as_mdp(world)
+    held = sum(getattr(m, a).nbytes for a in ("indptr", "indices", "probs", "features"))
+    assert held <= grid_bytes(16, 3) <= 20 * held
+
+
+def test_a_world_whose_every_cell_is_a_goal_is_refused():
+    # issue 9: accepted, then `demonstrate` failed in numpy
+    with pytest.raises(WorldError, match=r"`terminal` marks all 4 states terminal"):
+        GridWorld(size=2, goals=[0, 1, 2, 3])
 
 
 def test_bad_positions_and_from_arrays():

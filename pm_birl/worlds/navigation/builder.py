@@ -205,7 +205,8 @@ def build_navigation_graph(
         For a demonstration that is not a finite ``(T, 3)`` array, or a demonstration pose
         that is not free in the scene.
     WorldError
-        "goal unreachable" if no chain of controllers leads from the start to the goal.
+        "goal unreachable" if no chain of controllers leads from the start to the goal, or
+        a ``discount`` outside ``[0, 1)`` (a world's discount is a WorldError everywhere).
     """
     if rng is None:
         raise ParameterError("`rng` must be a Generator or an int seed, got None")
@@ -251,7 +252,7 @@ def build_navigation_graph(
         "heading": heading,
         "weights": weights,
         "time_feature": time_feature,
-        "discount": check_discount(discount, error=ParameterError),
+        "discount": check_discount(discount, error=WorldError),
     }
     max_vertices = check_int("max_vertices", max_vertices, lower=3)
     vertices_per_round = check_int("vertices_per_round", vertices_per_round, lower=1)

@@ -194,7 +194,6 @@ def test_time_feature_and_weights():
         ({"duration_range": (5.0, 1.0)}, "duration_range"),
         ({"duration_range": (0.0, 50.0)}, "duration_range"),
         ({"heading": "north"}, "heading"),
-        ({"discount": 1.0}, "discount"),
         ({"controller": "posq"}, "controller"),
         ({"demo_spacing": 0}, "demo_spacing"),
         ({"n_initial": -1}, "n_initial"),
@@ -205,6 +204,13 @@ def test_bad_build_parameters(kwargs, name):
     kwargs = {"rng": 0, **kwargs}
     with pytest.raises(ParameterError, match=f"`{name}`"):
         build_navigation_graph(DiskScene(), **kwargs)
+
+
+@pytest.mark.parametrize("discount", [1.0, -0.1, 1.5])
+def test_a_bad_discount_is_a_world_error_as_in_every_world(discount):
+    # one class for a world's discount: GridWorld, ControllerGraph, CompiledMDP, OptimalQ
+    with pytest.raises(WorldError, match=r"`discount` must lie in \[0, 1\)"):
+        build_navigation_graph(DiskScene(), rng=0, discount=discount)
 
 
 def test_exploitation_concentrates_samples_on_the_best_path():
