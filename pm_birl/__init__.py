@@ -45,6 +45,7 @@ _LAZY_NAMES = {
     "boltzmann_model": "pm_birl.likelihoods",
     "preference_model": "pm_birl.likelihoods",
     "trajectory_model": "pm_birl.likelihoods",
+    "swap_data": "pm_birl.likelihoods.swap",
     "Diagnosis": "pm_birl.diagnostics",
     "diagnose": "pm_birl.diagnostics",
     "FitResult": "pm_birl.fitting.result",
@@ -97,6 +98,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from pm_birl.fitting.result import FitResult
     from pm_birl.fitting.trajectory import TrajectoryFit, fit_trajectory_birl
     from pm_birl.likelihoods import boltzmann_model, preference_model, trajectory_model
+    from pm_birl.likelihoods.swap import swap_data
     from pm_birl.mdp import CompiledMDP
     from pm_birl.planning import optimal_policy, optimal_q
     from pm_birl.worlds import ControllerGraph, GridWorld

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pymc as pm
 import pytensor.tensor as pt
+from pytensor.raise_op import CheckAndRaise
 
 from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError
@@ -39,6 +40,38 @@ def world_data(mdp) -> MDPTensors:
         terminal=pm.Data("terminal", mdp.terminal, dims="state"),
         discount=mdp.discount,
     )
+
+
+_STATE_CHECK = CheckAndRaise(
+    DemonstrationError,
+    "demo_state: every entry must be a state index in [0, S), S = features.shape[0] "
+    "(pm_birl.swap_data validates new demonstrations and names the first bad pair)",
+)
+_ACTION_CHECK = CheckAndRaise(
+    DemonstrationError,
+    "demo_action: every entry must be an action in [0, A), A = features.shape[1], available "
+    "(action_mask[demo_state, demo_action]) at a non-terminal demo_state "
+    "(pm_birl.swap_data validates new demonstrations and names the first bad pair)",
+)
+
+
+def checked_states(demo_state, demo_action, tensors: MDPTensors):
+    """``demo_state`` behind in-graph checks of the pairs, checks that travel with the data.
+
+    Every use of the pairs in the likelihood goes through the returned states, so the
+    checks run in every evaluation (Python and numba modes, nutpie) whatever put the data
+    in (``pm.set_data``, ``with_data``): each state in ``[0, S)``, each action in
+    ``[0, A)``, available at its state, the state not terminal. They cost ``O(D)`` per
+    evaluation. A failed check raises :class:`~pm_birl.errors.DemonstrationError` instead
+    of indexing out of bounds (a crash or a corrupted heap) or a silent ``-inf`` logp.
+    """
+    S, A = tensors.action_mask.shape
+    state_ok = pt.all(pt.ge(demo_state, 0) & pt.lt(demo_state, S))
+    states = _STATE_CHECK(demo_state, state_ok)
+    in_range = pt.all(pt.ge(demo_action, 0) & pt.lt(demo_action, A))
+    safe = pt.clip(demo_action, 0, A - 1)
+    usable = pt.all(tensors.action_mask[states, safe] & ~tensors.terminal[states])
+    return _ACTION_CHECK(states, in_range, usable)
 
 
 def _boltzmann_logp(value, logits):
@@ -143,7 +176,8 @@ def boltzmann_model(
         w = weight_prior("w", prior, scale=prior_scale, n_features=mdp.n_features)
         b = rationality(beta)
         Q = optimal_q(w, tensors, cache=cache)
-        logits = pt.where(tensors.action_mask[demo_state], b * Q[demo_state], -np.inf)
+        states = checked_states(demo_state, demo_action, tensors)
+        logits = pt.where(tensors.action_mask[states], b * Q[states], -np.inf)
         pm.CustomDist(
             "actions",
             logits,

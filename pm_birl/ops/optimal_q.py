@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numba
 import numpy as np
 import pytensor.tensor as pt
 from numba import types
@@ -47,6 +48,54 @@ _SPEC = {
 _SAFE_CASTS = {("float64", d) for d in ("float32", "int8", "int16", "int32", "int64", "uint8")} | {
     ("int64", d) for d in ("int8", "int16", "int32", "uint8", "uint16", "uint32")
 }
+
+
+@numba.njit(cache=True, nogil=True)
+def _check_shapes(w, features, indptr, indices, probs, action_mask, terminal):
+    """Raise :class:`~pm_birl.errors.WorldError` where the input lengths disagree.
+
+    ``features (S, A, K)`` fixes the rest: ``w (K,)``, ``indptr (S*A+1,)``, ``probs`` as
+    long as ``indices``, ``action_mask (S, A)``, ``terminal (S,)``. Constant time; the
+    contents are checked by :func:`~pm_birl.ops.policy_cache.check_world`.
+    """
+    S, A, K = features.shape
+    if w.shape[0] != K:
+        raise WorldError("w has length " + str(w.shape[0]) + "; features has K = " + str(K))
+    if indptr.shape[0] != S * A + 1:
+        raise WorldError(
+            "transition_indptr has length "
+            + str(indptr.shape[0])
+            + "; it must be S * A + 1 = "
+            + str(S * A + 1)
+            + " for features of shape (S, A, K) = ("
+            + str(S)
+            + ", "
+            + str(A)
+            + ", "
+            + str(K)
+            + ")"
+        )
+    if probs.shape[0] != indices.shape[0]:
+        raise WorldError(
+            "transition_probs has length " + str(probs.shape[0]) + "; it must equal the length "
+            "of transition_indices, " + str(indices.shape[0])
+        )
+    if action_mask.shape[0] != S or action_mask.shape[1] != A:
+        raise WorldError(
+            "action_mask has shape ("
+            + str(action_mask.shape[0])
+            + ", "
+            + str(action_mask.shape[1])
+            + "); it must be (S, A) = ("
+            + str(S)
+            + ", "
+            + str(A)
+            + ")"
+        )
+    if terminal.shape[0] != S:
+        raise WorldError(
+            "terminal has length " + str(terminal.shape[0]) + "; it must be S = " + str(S)
+        )
 
 
 class OptimalQ(Op):
@@ -122,6 +171,7 @@ class OptimalQ(Op):
 
     def perform(self, node, inputs, output_storage) -> None:
         w, features, indptr, indices, probs, action_mask, terminal = inputs
+        _check_shapes(w, features, indptr, indices, probs, action_mask, terminal)
         m = MDPArrays(indptr, indices, probs, features, action_mask, terminal, self.discount)
         use_cache = self.cache and _tls.AVAILABLE
         Q, psi = policy_cache.solve(
@@ -171,9 +221,12 @@ def _numba_funcify_optimal_q(op: OptimalQ, node=None, **kwargs):
     discount, dense_max, tol = op.discount, op.dense_max_states, op.tol
     solve = _solve_symbol
     ptr = _tls._as_voidptr
+    check_shapes = _check_shapes
+    raise_world_error = policy_cache.raise_world_error
 
     @numba_njit
     def optimal_q_numba(w, features, indptr, indices, probs, action_mask, terminal):
+        check_shapes(w, features, indptr, indices, probs, action_mask, terminal)
         w = np.ascontiguousarray(w)
         features = np.ascontiguousarray(features)
         indptr = np.ascontiguousarray(indptr)
@@ -184,12 +237,14 @@ def _numba_funcify_optimal_q(op: OptimalQ, node=None, **kwargs):
         S, A, K = features.shape
         Q = np.empty((S, A))
         psi = np.empty((S, A, K))
-        solve(
+        code = solve(
             key, use_cache, ptr(w.ctypes.data), ptr(features.ctypes.data), S, A, K,
             ptr(indptr.ctypes.data), ptr(indices.ctypes.data), indices.shape[0],
             ptr(probs.ctypes.data), ptr(action_mask.ctypes.data), ptr(terminal.ctypes.data),
             discount, dense_max, tol, ptr(Q.ctypes.data), ptr(psi.ctypes.data),
         )  # fmt: skip
+        if code != 0:
+            raise_world_error(code, S, A, K, indices.shape[0])
         return Q, psi
 
     props = f"{discount!r}_{use_cache}_{dense_max}_{tol!r}_{key}"

@@ -31,7 +31,8 @@ import numpy as np
 from numba import types
 
 from pm_birl import mdp as _mdp
-from pm_birl.mdp import MDPArrays
+from pm_birl.errors import WorldError
+from pm_birl.mdp import ROW_SUM_TOL, MDPArrays
 from pm_birl.ops import _tls
 from pm_birl.planning import evaluation as _evaluation
 from pm_birl.planning import kernels as _kernels
@@ -52,6 +53,8 @@ __all__ = [
     "solve",
     "cache_stats",
     "clear_cache",
+    "check_world",
+    "raise_world_error",
 ]
 
 N_SLOTS = 8
@@ -233,6 +236,123 @@ def _load(d, slot, m):
     return pi, psi
 
 
+#: Kinds of :func:`check_world` codes (``code = kind + 16 * index``; 0: valid).
+_BAD_INDPTR_ENDS = 1
+_BAD_INDPTR_ORDER = 2
+_BAD_INDEX = 3
+_BAD_PROB = 4
+_BAD_ROW_SUM = 5
+_STRAY_ROW = 6
+_BAD_FEATURE = 7
+
+
+@_jit
+def check_world(m):
+    """0 if the world arrays ``m`` are a valid MDP, else ``kind + 16 * index`` of the first fault.
+
+    The checks of :class:`~pm_birl.mdp.CompiledMDP` that the planner relies on for memory
+    safety and a meaningful ``Q*``: ``indptr`` starts at 0, ends at ``nnz`` and never
+    decreases; ``0 <= indices < S``; ``probs`` finite and ``>= 0``; each row of an
+    available action of a non-terminal state sums to 1 within ``ROW_SUM_TOL``, other rows
+    are empty; ``features`` finite. The shapes are checked by the caller. One pass over the
+    arrays: ``O(S A K + nnz)``, run only when the world is not already in the cache.
+    """
+    S, A, K = m.features.shape
+    nnz = m.indices.shape[0]
+    n_rows = S * A
+    if m.indptr[0] != 0:
+        return _BAD_INDPTR_ENDS
+    if m.indptr[n_rows] != nnz:
+        return _BAD_INDPTR_ENDS + 16 * n_rows
+    for r in range(n_rows):
+        lo = m.indptr[r]
+        hi = m.indptr[r + 1]
+        if hi < lo or hi > nnz:
+            return _BAD_INDPTR_ORDER + 16 * (r + 1)
+        s = r // A
+        live = m.action_mask[s, r - s * A] and not m.terminal[s]
+        if not live and hi > lo:
+            return _STRAY_ROW + 16 * r
+        total = 0.0
+        for j in range(lo, hi):
+            if m.indices[j] < 0 or m.indices[j] >= S:
+                return _BAD_INDEX + 16 * j
+            p = m.probs[j]
+            if not (p >= 0.0 and p < np.inf):
+                return _BAD_PROB + 16 * j
+            total += p
+        if live and abs(total - 1.0) > ROW_SUM_TOL:
+            return _BAD_ROW_SUM + 16 * r
+    i = 0
+    for s in range(S):
+        for a in range(A):
+            for k in range(K):
+                if not np.isfinite(m.features[s, a, k]):
+                    return _BAD_FEATURE + 16 * i
+                i += 1
+    return 0
+
+
+@_jit
+def raise_world_error(code, S, A, K, nnz):
+    """Raise the :class:`~pm_birl.errors.WorldError` of a nonzero :func:`check_world` code."""
+    kind = code % 16
+    i = code // 16
+    if kind == _BAD_INDPTR_ENDS:
+        raise WorldError(
+            "transition_indptr["
+            + str(i)
+            + "] must be "
+            + ("0" if i == 0 else str(nnz))
+            + " (transition_indptr has length S * A + 1 = "
+            + str(S * A + 1)
+            + ", starts at 0 and ends at nnz = "
+            + str(nnz)
+            + ")"
+        )
+    if kind == _BAD_INDPTR_ORDER:
+        raise WorldError(
+            "transition_indptr["
+            + str(i)
+            + "] is below transition_indptr["
+            + str(i - 1)
+            + "] or above nnz = "
+            + str(nnz)
+            + "; transition_indptr must be non-decreasing"
+        )
+    if kind == _BAD_INDEX:
+        raise WorldError(
+            "transition_indices[" + str(i) + "] is outside [0, S) = [0, " + str(S) + ")"
+        )
+    if kind == _BAD_PROB:
+        raise WorldError(
+            "transition_probs[" + str(i) + "] is NaN, infinite or negative; probabilities "
+            "must be finite and >= 0"
+        )
+    if kind == _BAD_ROW_SUM:
+        raise WorldError(
+            "transition row P[s=" + str(i // A) + ", a=" + str(i % A) + ", :] does not sum "
+            "to 1 within 1e-9 (ROW_SUM_TOL); the row of every available action of a "
+            "non-terminal state must sum to 1"
+        )
+    if kind == _STRAY_ROW:
+        raise WorldError(
+            "transition row P[s=" + str(i // A) + ", a=" + str(i % A) + ", :] has entries but "
+            "its action is unavailable or its state terminal; such rows must be empty"
+        )
+    if kind == _BAD_FEATURE:
+        raise WorldError(
+            "features["
+            + str(i // (A * K))
+            + ", "
+            + str((i // K) % A)
+            + ", "
+            + str(i % K)
+            + "] is NaN or infinite; features must be finite"
+        )
+    raise WorldError("invalid world arrays (check code " + str(code) + ")")
+
+
 @_jit
 def _myopic_policy(m, w):
     S, A, K = m.features.shape
@@ -252,31 +372,47 @@ def _solve_uncached(m, w, settings):
 
 @_jit
 def _solve(key, use_cache, m, w, dense_max, tol):
-    """:func:`solve`, and whether ``psi`` is a view of the cache (to be copied at once)."""
+    """:func:`solve`, whether ``psi`` is a view of the cache (to be copied at once), and the
+    :func:`check_world` code (nonzero: nothing was solved, ``Q`` and ``psi`` are empty).
+
+    The world is checked only when it is not in the cache: an entry is used only if its
+    arrays equal the world's element by element, and only checked worlds are stored.
+    """
     settings = SolverSettings(dense_max, tol, _MAX_ITER, _MAX_POLICY_ITER)
+    S, A, K = m.features.shape
     if not use_cache or key < 0:
+        code = check_world(m)
+        if code != 0:
+            return np.empty((0, 0)), np.empty((0, 0, 0)), False, code
         Q, psi = _solve_uncached(m, w, settings)
-        return Q, psi, False
+        return Q, psi, False, 0
     d, ok = _directory(key)
     if not ok:  # out of memory for the directory: solve without the cache
+        code = check_world(m)
+        if code != 0:
+            return np.empty((0, 0)), np.empty((0, 0, 0)), False, code
         Q, psi = _solve_uncached(m, w, settings)
-        return Q, psi, False
+        return Q, psi, False, 0
+    slot = _find(d, m)
+    if slot < 0:
+        code = check_world(m)
+        if code != 0:
+            return np.empty((0, 0)), np.empty((0, 0, 0)), False, code
     d[1] += 1
     clock = d[1]
-    slot = _find(d, m)
     if slot >= 0:
         pi0, psi0 = _load(d, slot, m)
         pi, psi, Q, steps = warm_start(m, w, pi0, psi0, settings)
         if steps == 0:
             _tls.f64_view(d[_DIR_HEADER + slot], _ENTRY_HEADER)[1] = clock
             d[2] += 1
-            return mask_unavailable(m, Q, 0.0), psi, True
+            return mask_unavailable(m, Q, 0.0), psi, True, 0
     else:
         pi, psi, Q, steps = policy_iteration(m, w, _myopic_policy(m, w), settings)
     d[3] += 1
     d[4] += steps
     _store(d, slot, clock, m, pi, psi)
-    return mask_unavailable(m, Q, 0.0), psi, False
+    return mask_unavailable(m, Q, 0.0), psi, False, 0
 
 
 @_jit
@@ -291,8 +427,15 @@ def solve(key, use_cache, m, w, dense_max, tol):
     ``Q*[s, a]`` is returned with 0 (not ``-inf``) for unavailable pairs and terminal
     states, so that it can be multiplied and differentiated safely; ``psi[s, a, k]`` are
     the successor features of the optimal policy found (arrays of their own).
+
+    Raises :class:`~pm_birl.errors.WorldError` naming the array, the index and the bound
+    where the arrays are not a valid MDP (:func:`check_world`); the shapes of ``m`` must
+    agree (the Op checks them).
     """
-    Q, psi, view = _solve(key, use_cache, m, w, dense_max, tol)
+    Q, psi, view, code = _solve(key, use_cache, m, w, dense_max, tol)
+    if code != 0:
+        S, A, K = m.features.shape
+        raise_world_error(code, S, A, K, m.indices.shape[0])
     return Q, psi.copy() if view else psi
 
 
@@ -327,8 +470,9 @@ def _clear(key):
 
 
 #: C signature of :func:`_solve_c`: ``(key, use_cache, w, features, S, A, K, indptr,
-#: indices, nnz, probs, action_mask, terminal, discount, dense_max, tol, Q_out, psi_out)``.
-SOLVE_SIGNATURE = types.void(
+#: indices, nnz, probs, action_mask, terminal, discount, dense_max, tol, Q_out, psi_out)``,
+#: returning the :func:`check_world` code (0: ``Q_out`` and ``psi_out`` written).
+SOLVE_SIGNATURE = types.int64(
     types.int64, types.int64, types.voidptr, types.voidptr, types.int64, types.int64, types.int64,
     types.voidptr, types.voidptr, types.int64, types.voidptr, types.voidptr, types.voidptr,
     types.float64, types.int64, types.float64, types.voidptr, types.voidptr,
@@ -337,7 +481,11 @@ SOLVE_SIGNATURE = types.void(
 
 def _solve_c(key, use_cache, w_p, feat_p, S, A, K, indptr_p, indices_p, nnz, probs_p, mask_p,
              term_p, discount, dense_max, tol, q_out, psi_out):  # fmt: skip
-    """C-ABI entry point of :func:`solve`: raw pointers in, ``Q`` and ``psi`` written out."""
+    """C-ABI entry point of :func:`solve`: raw pointers in, ``Q`` and ``psi`` written out.
+
+    Returns the :func:`check_world` code: a cfunc cannot raise, so the caller raises
+    (:func:`raise_world_error`); nothing is written where it is nonzero.
+    """
     m = MDPArrays(
         numba.carray(indptr_p, (S * A + 1,), np.int64),
         numba.carray(indices_p, (nnz,), np.int64),
@@ -348,11 +496,14 @@ def _solve_c(key, use_cache, w_p, feat_p, S, A, K, indptr_p, indices_p, nnz, pro
         discount,
     )
     w = numba.carray(w_p, (K,), np.float64)
-    Q, psi, _ = _solve(key, use_cache != 0, m, w, dense_max, tol)  # psi copied out at once
+    Q, psi, _, code = _solve(key, use_cache != 0, m, w, dense_max, tol)  # psi copied out
+    if code != 0:
+        return code
     Qo = numba.carray(q_out, (S, A), np.float64)
     psio = numba.carray(psi_out, (S, A, K), np.float64)
     Qo[:, :] = Q
     psio[:, :, :] = psi
+    return 0
 
 
 _SOURCE_HASH = hashlib.sha256(
