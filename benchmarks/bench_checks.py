@@ -41,15 +41,25 @@ from bench_planner import (  # noqa: E402
 
 
 def _logp_grad(model, *, checks: bool):
+    """Compiled logp and gradient of ``model``; ``checks=False`` bypasses the pairs' checks."""
     import pytensor
-    from pytensor.compile.mode import get_mode
+    from pytensor.graph.fg import FunctionGraph
+    from pytensor.raise_op import CheckAndRaise
+
+    from pm_birl.errors import DemonstrationError
 
     logp = model.logp()
-    grads = pytensor.grad(logp, model.value_vars)
-    mode = get_mode("NUMBA")
+    outputs = [logp, *pytensor.grad(logp, model.value_vars)]
+    inputs = model.value_vars
     if not checks:
-        mode = mode.including("local_remove_all_assert")
-    return pytensor.function(model.value_vars, [logp, *grads], trust_input=True, mode=mode)
+        # not cloned: this rewires the model's own graph, so build the checked one first
+        fg = FunctionGraph(outputs=outputs, clone=False)
+        for node in list(fg.toposort()):
+            op = node.op
+            if isinstance(op, CheckAndRaise) and op.exc_type is DemonstrationError:
+                fg.replace(node.outputs[0], node.inputs[0], import_missing=True)
+        outputs = list(fg.outputs)
+    return pytensor.function(inputs, outputs, trust_input=True, mode="NUMBA")
 
 
 def _n_asserts(f) -> int:
