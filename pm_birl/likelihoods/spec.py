@@ -47,7 +47,7 @@ DATA_NAMES = {
 }
 
 #: ``pm.Data`` name of each world array (:func:`~pm_birl.likelihoods.world_data`).
-_WORLD_DATA = {
+WORLD_DATA = {
     "features": "features",
     "indptr": "transition_indptr",
     "indices": "transition_indices",
@@ -256,7 +256,7 @@ def _world(model: pm.Model, mdp: CompiledMDP | None) -> CompiledMDP | None:
     """The recorded world, or one rebuilt from the world data where they differ."""
     if mdp is None:
         return None
-    values = {key: _value(model, name) for key, name in _WORLD_DATA.items()}
+    values = {key: _value(model, name) for key, name in WORLD_DATA.items()}
     if any(v is None for v in values.values()):
         return mdp  # a likelihood without world data (preferences)
     if all(np.array_equal(values[key], getattr(mdp, key)) for key in values):

@@ -21,21 +21,13 @@ import pymc as pm
 from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError, ParameterError, WorldError
 from pm_birl.likelihoods.boltzmann import _action_coords
+from pm_birl.likelihoods.spec import WORLD_DATA
 from pm_birl.mdp import CompiledMDP
 from pm_birl.ops.optimal_q import OptimalQ
 from pm_birl.planning import as_mdp
 
 __all__ = ["swap_data"]
 
-#: ``pm.Data`` name of each world array (see :func:`~pm_birl.likelihoods.world_data`).
-_WORLD_NAMES = {
-    "features": "features",
-    "indptr": "transition_indptr",
-    "indices": "transition_indices",
-    "probs": "transition_probs",
-    "action_mask": "action_mask",
-    "terminal": "terminal",
-}
 _DEMO_NAMES = ("demo_state", "demo_action", "demo_trajectory")
 
 
@@ -67,7 +59,7 @@ def _world(world, values: dict, ops: list, fixed_shape: bool) -> CompiledMDP:
         mdp = as_mdp(world)  # a world's CompiledMDP: validated when it was built
     except TypeError as exc:
         raise WorldError(str(exc)) from None
-    missing = [n for n in _WORLD_NAMES.values() if n not in values]
+    missing = [n for n in WORLD_DATA.values() if n not in values]
     if missing:
         raise WorldError(
             f"`world`: this model has no world data ({', '.join(missing)} missing); only "
@@ -96,7 +88,7 @@ def _world(world, values: dict, ops: list, fixed_shape: bool) -> CompiledMDP:
 
 def _current_mdp(values: dict, ops: list) -> CompiledMDP:
     """The model's current world, rebuilt (and so validated) from its data."""
-    arrays = {key: values[name] for key, name in _WORLD_NAMES.items()}
+    arrays = {key: values[name] for key, name in WORLD_DATA.items()}
     discount = ops[0].discount if ops else 0.0
     try:
         return CompiledMDP(**arrays, discount=discount)
@@ -162,7 +154,7 @@ def swap_data(model_or_compiled, *, world=None, demonstrations: Demonstrations |
     has_demos = all(n in values for n in _DEMO_NAMES[:2])
     if world is not None:
         mdp = _world(world, values, ops, compiled or not has_demos)
-        new.update({name: getattr(mdp, key) for key, name in _WORLD_NAMES.items()})
+        new.update({name: getattr(mdp, key) for key, name in WORLD_DATA.items()})
     if demonstrations is not None:
         if not isinstance(demonstrations, Demonstrations):
             raise DemonstrationError(
