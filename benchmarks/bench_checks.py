@@ -11,7 +11,7 @@ Two kinds of check:
    (``demo_state`` in ``[0, S)``, ``demo_action`` in ``[0, A)``, available, not terminal):
    ``O(D)`` every evaluation. Measured as one cached logp+gradient with the checks and with
    them removed (PyTensor's ``local_remove_all_assert`` rewrite);
-2. in the Op's kernel, ``policy_cache.check_world`` (indptr, indices, probs, row sums,
+2. in the Op's kernel, ``planning.checks.check_world`` (indptr, indices, probs, row sums,
    features): ``O(S A K + nnz)``, run only when the world is not in the cache (a hit
    needs the arrays equal to an entry's, and only checked worlds are stored), so a
    cached logp+gradient never runs it; measured alone and against one uncached solve.
@@ -97,7 +97,7 @@ def bench_kernel_check(world, *, n: int) -> dict:
     import numba
 
     from pm_birl.ops import policy_cache
-    from pm_birl.ops.policy_cache import check_world
+    from pm_birl.planning.checks import check_world
 
     @numba.njit
     def loop(m, n):

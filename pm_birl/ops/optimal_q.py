@@ -56,7 +56,7 @@ def _check_shapes(w, features, indptr, indices, probs, action_mask, terminal):
 
     ``features (S, A, K)`` fixes the rest: ``w (K,)``, ``indptr (S*A+1,)``, ``probs`` as
     long as ``indices``, ``action_mask (S, A)``, ``terminal (S,)``. Constant time; the
-    contents are checked by :func:`~pm_birl.ops.policy_cache.check_world`.
+    contents are checked by :func:`~pm_birl.planning.checks.check_world`.
     """
     S, A, K = features.shape
     if w.shape[0] != K:

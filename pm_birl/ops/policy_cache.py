@@ -31,11 +31,12 @@ import numpy as np
 from numba import types
 
 from pm_birl import mdp as _mdp
-from pm_birl.errors import WorldError
-from pm_birl.mdp import ROW_SUM_TOL, MDPArrays
+from pm_birl.mdp import MDPArrays
 from pm_birl.ops import _tls
+from pm_birl.planning import checks as _checks
 from pm_birl.planning import evaluation as _evaluation
 from pm_birl.planning import kernels as _kernels
+from pm_birl.planning.checks import check_world, raise_world_error
 from pm_birl.planning.kernels import (
     SolverSettings,
     greedy,
@@ -236,123 +237,6 @@ def _load(d, slot, m):
     return pi, psi
 
 
-#: Kinds of :func:`check_world` codes (``code = kind + 16 * index``; 0: valid).
-_BAD_INDPTR_ENDS = 1
-_BAD_INDPTR_ORDER = 2
-_BAD_INDEX = 3
-_BAD_PROB = 4
-_BAD_ROW_SUM = 5
-_STRAY_ROW = 6
-_BAD_FEATURE = 7
-
-
-@_jit
-def check_world(m):
-    """0 if the world arrays ``m`` are a valid MDP, else ``kind + 16 * index`` of the first fault.
-
-    The checks of :class:`~pm_birl.mdp.CompiledMDP` that the planner relies on for memory
-    safety and a meaningful ``Q*``: ``indptr`` starts at 0, ends at ``nnz`` and never
-    decreases; ``0 <= indices < S``; ``probs`` finite and ``>= 0``; each row of an
-    available action of a non-terminal state sums to 1 within ``ROW_SUM_TOL``, other rows
-    are empty; ``features`` finite. The shapes are checked by the caller. One pass over the
-    arrays: ``O(S A K + nnz)``, run only when the world is not already in the cache.
-    """
-    S, A, K = m.features.shape
-    nnz = m.indices.shape[0]
-    n_rows = S * A
-    if m.indptr[0] != 0:
-        return _BAD_INDPTR_ENDS
-    if m.indptr[n_rows] != nnz:
-        return _BAD_INDPTR_ENDS + 16 * n_rows
-    for r in range(n_rows):
-        lo = m.indptr[r]
-        hi = m.indptr[r + 1]
-        if hi < lo or hi > nnz:
-            return _BAD_INDPTR_ORDER + 16 * (r + 1)
-        s = r // A
-        live = m.action_mask[s, r - s * A] and not m.terminal[s]
-        if not live and hi > lo:
-            return _STRAY_ROW + 16 * r
-        total = 0.0
-        for j in range(lo, hi):
-            if m.indices[j] < 0 or m.indices[j] >= S:
-                return _BAD_INDEX + 16 * j
-            p = m.probs[j]
-            if not (p >= 0.0 and p < np.inf):
-                return _BAD_PROB + 16 * j
-            total += p
-        if live and abs(total - 1.0) > ROW_SUM_TOL:
-            return _BAD_ROW_SUM + 16 * r
-    i = 0
-    for s in range(S):
-        for a in range(A):
-            for k in range(K):
-                if not np.isfinite(m.features[s, a, k]):
-                    return _BAD_FEATURE + 16 * i
-                i += 1
-    return 0
-
-
-@_jit
-def raise_world_error(code, S, A, K, nnz):
-    """Raise the :class:`~pm_birl.errors.WorldError` of a nonzero :func:`check_world` code."""
-    kind = code % 16
-    i = code // 16
-    if kind == _BAD_INDPTR_ENDS:
-        raise WorldError(
-            "transition_indptr["
-            + str(i)
-            + "] must be "
-            + ("0" if i == 0 else str(nnz))
-            + " (transition_indptr has length S * A + 1 = "
-            + str(S * A + 1)
-            + ", starts at 0 and ends at nnz = "
-            + str(nnz)
-            + ")"
-        )
-    if kind == _BAD_INDPTR_ORDER:
-        raise WorldError(
-            "transition_indptr["
-            + str(i)
-            + "] is below transition_indptr["
-            + str(i - 1)
-            + "] or above nnz = "
-            + str(nnz)
-            + "; transition_indptr must be non-decreasing"
-        )
-    if kind == _BAD_INDEX:
-        raise WorldError(
-            "transition_indices[" + str(i) + "] is outside [0, S) = [0, " + str(S) + ")"
-        )
-    if kind == _BAD_PROB:
-        raise WorldError(
-            "transition_probs[" + str(i) + "] is NaN, infinite or negative; probabilities "
-            "must be finite and >= 0"
-        )
-    if kind == _BAD_ROW_SUM:
-        raise WorldError(
-            "transition row P[s=" + str(i // A) + ", a=" + str(i % A) + ", :] does not sum "
-            "to 1 within 1e-9 (ROW_SUM_TOL); the row of every available action of a "
-            "non-terminal state must sum to 1"
-        )
-    if kind == _STRAY_ROW:
-        raise WorldError(
-            "transition row P[s=" + str(i // A) + ", a=" + str(i % A) + ", :] has entries but "
-            "its action is unavailable or its state terminal; such rows must be empty"
-        )
-    if kind == _BAD_FEATURE:
-        raise WorldError(
-            "features["
-            + str(i // (A * K))
-            + ", "
-            + str((i // K) % A)
-            + ", "
-            + str(i % K)
-            + "] is NaN or infinite; features must be finite"
-        )
-    raise WorldError("invalid world arrays (check code " + str(code) + ")")
-
-
 @_jit
 def _myopic_policy(m, w):
     S, A, K = m.features.shape
@@ -507,7 +391,9 @@ def _solve_c(key, use_cache, w_p, feat_p, S, A, K, indptr_p, indices_p, nnz, pro
 
 
 _SOURCE_HASH = hashlib.sha256(
-    b"".join(Path(mod.__file__).read_bytes() for mod in (_tls, _kernels, _evaluation, _mdp))
+    b"".join(
+        Path(mod.__file__).read_bytes() for mod in (_tls, _kernels, _evaluation, _checks, _mdp)
+    )
     + Path(__file__).read_bytes()
 ).hexdigest()[:16]
 

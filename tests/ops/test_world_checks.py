@@ -3,7 +3,7 @@
 The Op's inputs are the world arrays, which ``pm.set_data`` or nutpie's ``with_data`` can
 replace without any builder's validation; the Op checks their shapes (constant time) and,
 whenever the world is not already in the cache, their contents
-(:func:`pm_birl.ops.policy_cache.check_world`), in Python (``perform``) and numba modes,
+(:func:`pm_birl.planning.checks.check_world`), in Python (``perform``) and numba modes,
 cached or not.
 """
 
@@ -17,7 +17,7 @@ import pytest
 import pm_birl
 from pm_birl.errors import WorldError
 from pm_birl.ops.optimal_q import OptimalQ
-from pm_birl.ops.policy_cache import check_world
+from pm_birl.planning.checks import check_world
 
 WORLD = pm_birl.GridWorld(size=4, n_features=2, seed=0)
 W = np.array([0.5, -1.0])
