@@ -231,19 +231,6 @@ def test_policy_accuracy_counts_ties_as_correct(eps, expected):
     assert policy_accuracy(mdp, w, -w) == expected
 
 
-def test_policy_accuracy_needs_a_live_state():
-    mdp = CompiledMDP(
-        indptr=np.zeros(3, dtype=np.int64),
-        indices=np.zeros(0, dtype=np.int64),
-        probs=np.zeros(0),
-        features=np.ones((2, 1, 1)),
-        discount=0.5,
-        terminal=np.array([True, True]),
-    )
-    with pytest.raises(WorldError, match="non-terminal"):
-        policy_accuracy(mdp, [1.0], [1.0])
-
-
 # --- cosine ---------------------------------------------------------------------------
 def test_cosine_values():
     a = np.array([1.0, 2.0, 4.0])

@@ -18,7 +18,7 @@ import numpy as np
 
 from pm_birl import planning
 from pm_birl._validation import as_finite_float_array, as_index_array, check_weights
-from pm_birl.errors import ParameterError, WorldError
+from pm_birl.errors import ParameterError
 from pm_birl.mdp import CompiledMDP
 
 __all__ = [
@@ -210,15 +210,16 @@ def policy_accuracy(world, w_true, w_est) -> float:
     ------
     ParameterError
         If a weight vector is not finite or not of shape ``(K,)``.
-    WorldError
-        If the world has no non-terminal state.
+
+    Notes
+    -----
+    Every world has a non-terminal state (:class:`~pm_birl.mdp.CompiledMDP` refuses one
+    without), so the average is never empty.
     """
     mdp = planning.as_mdp(world)
     w_true = _weights(mdp, "w_true", w_true)
     w_est = _weights(mdp, "w_est", w_est)
     live = np.flatnonzero(~mdp.terminal)
-    if live.size == 0:
-        raise WorldError("policy_accuracy needs a world with at least one non-terminal state")
     Q = planning.optimal_q(mdp, w_true)[live]
     pi = planning.optimal_policy(mdp, w_est)[live]
     q_best = Q.max(axis=1)
