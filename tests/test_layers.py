@@ -1,7 +1,8 @@
 """The package's layers: each folder imports only from the layers below it, and no circle.
 
-Every import counts, the lazy ones inside functions too; ``if TYPE_CHECKING:`` blocks do
-not (they never run). ``docs/design.md`` draws the same table.
+Every import counts, the lazy ones inside functions too. For the layers, ``if
+TYPE_CHECKING:`` blocks do not count (they never run); for circles they do, so that no two
+modules name each other even for annotations. ``docs/design.md`` draws the same table.
 """
 
 from __future__ import annotations
@@ -50,15 +51,16 @@ def _is_type_checking(node: ast.If) -> bool:
     )
 
 
-def _imports(path: Path) -> set[str]:
-    """The pm_birl modules that ``path`` imports (absolute names), TYPE_CHECKING aside."""
+def _imports(path: Path, *, type_checking: bool = False) -> set[str]:
+    """The pm_birl modules that ``path`` imports (absolute names); those under ``if
+    TYPE_CHECKING:`` only with ``type_checking``."""
     tree = ast.parse(path.read_text())
     module = _module_name(path)
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     found: set[str] = set()
 
     def visit(node: ast.AST) -> None:
-        if isinstance(node, ast.If) and _is_type_checking(node):
+        if isinstance(node, ast.If) and _is_type_checking(node) and not type_checking:
             for child in node.orelse:
                 visit(child)
             return
@@ -81,12 +83,12 @@ def _imports(path: Path) -> set[str]:
     return found
 
 
-def _graph() -> dict[str, set[str]]:
+def _graph(*, type_checking: bool = False) -> dict[str, set[str]]:
     files = {_module_name(p): p for p in ROOT.rglob("*.py")}
     graph = {}
     for name, path in files.items():
         deps = set()
-        for target in _imports(path):
+        for target in _imports(path, type_checking=type_checking):
             while target and target not in files:
                 target = target.rpartition(".")[0]
             if target and target != name and not target.startswith(name + "."):
@@ -121,7 +123,7 @@ def test_no_module_imports_from_a_layer_above_it():
 
 
 def test_no_import_circle():
-    graph = _graph()
+    graph = _graph(type_checking=True)
     state: dict[str, int] = {}
     stack: list[str] = []
 
@@ -157,8 +159,10 @@ def test_the_checker_sees_a_violation(tmp_path):
     saved, ROOT = ROOT, tmp_path / "pm_birl"
     try:
         found = _imports(mod)
+        annotated = _imports(mod, type_checking=True)
     finally:
         ROOT = saved
     assert "pm_birl.fitting.fit" in found
     assert "pm_birl.data.demonstrations" in found
     assert not any(name.startswith("pm_birl.experiments") for name in found)
+    assert "pm_birl.experiments.cards" in annotated

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pymc as pm
@@ -22,11 +22,8 @@ import xarray as xr
 from pm_birl.data import Demonstrations, Preferences
 from pm_birl.diagnostics import Diagnosis
 from pm_birl.errors import ParameterError
+from pm_birl.experiments.schema import Config
 from pm_birl.worlds import GridWorld
-
-if TYPE_CHECKING:
-    from pm_birl.experiments.gridworld import GridworldExperiment
-    from pm_birl.experiments.navigation import NavigationExperiment
 
 __all__ = ["ExperimentResult", "NavigationResult", "json_float", "write_png"]
 
@@ -116,7 +113,7 @@ class ExperimentResult:
         None when it is absent.
     """
 
-    experiment: GridworldExperiment
+    experiment: Config  # a GridworldExperiment (results sit below the experiments)
     world: GridWorld
     demos: Demonstrations | Preferences
     w_true: np.ndarray
@@ -248,7 +245,7 @@ class NavigationResult:
         Wall time of the graph, of the fit, and of the whole run.
     """
 
-    experiment: NavigationExperiment
+    experiment: Config  # a NavigationExperiment
     graph: Any
     demonstrations: Any
     fit: Any
