@@ -166,7 +166,8 @@ def test_diagnosis_and_metrics(result):
 
 def test_timings(result):
     assert result.seconds > 0
-    assert 0 < result.sample_seconds <= result.seconds
+    assert result.sample_seconds > 0  # a consistency check of the record, not a speed target
+    assert result.seconds >= result.sample_seconds
 
 
 def test_to_dict_is_json_ready(result):
