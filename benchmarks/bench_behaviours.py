@@ -18,15 +18,10 @@ import time
 
 import numpy as np
 
+from pm_birl.experiments.behaviours import LEARNED_IN
 from pm_birl.experiments.navigation import NavigationExperiment, run_navigation_experiment
 
-CASES = (
-    ("polite", "lobby"),
-    ("sociable", "lobby"),
-    ("rude", "lobby"),
-    ("merge", "corridor"),
-    ("slipstream", "street"),
-)
+CASES = tuple(LEARNED_IN.items())
 
 
 def main() -> None:

@@ -74,6 +74,7 @@ __all__ = [
     "BEHAVIOUR_COSTS",
     "STREET_COSTS",
     "SCENES",
+    "LEARNED_IN",
     "METRIC_NAMES",
     "DEFAULT_TIME_COST",
     "behaviour_weights",
@@ -99,6 +100,15 @@ BEHAVIOUR_COSTS: dict[str, dict[str, float]] = {**REFERENCE_COSTS, **STREET_COST
 BEHAVIOURS: tuple[str, ...] = tuple(BEHAVIOUR_COSTS)
 #: Scene presets for behaviour experiments.
 SCENES: tuple[str, ...] = ("lobby", "corridor", "airport", "street")
+#: The scene each behaviour is learned in (the ``models/nav-*.toml`` cards, the tests,
+#: ``benchmarks/bench_behaviours.py`` and the table of ``docs/behaviours.md``).
+LEARNED_IN: dict[str, str] = {
+    "polite": "lobby",
+    "sociable": "lobby",
+    "rude": "lobby",
+    "merge": "corridor",
+    "slipstream": "street",
+}
 #: Cost per second on the ``time`` feature added to the paper's weights.
 DEFAULT_TIME_COST = 0.1
 

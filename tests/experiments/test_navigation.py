@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from pm_birl.errors import ParameterError
+from pm_birl.experiments.behaviours import LEARNED_IN
 from pm_birl.experiments.cards import CardError
 from pm_birl.experiments.navigation import (
     NavigationExperiment,
@@ -18,13 +19,7 @@ from pm_birl.experiments.navigation import (
 from pm_birl.testing import branching_graph
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
-CASES = (
-    ("polite", "lobby"),
-    ("sociable", "lobby"),
-    ("rude", "lobby"),
-    ("merge", "corridor"),
-    ("slipstream", "street"),
-)
+CASES = tuple(LEARNED_IN.items())
 
 
 def test_defaults_and_to_dict_round_trip():
