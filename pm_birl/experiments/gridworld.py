@@ -24,10 +24,10 @@ from __future__ import annotations
 import logging
 import numbers
 import time
-from typing import Annotated, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
-from pydantic import BeforeValidator, Field, Strict, model_validator
+from pydantic import model_validator
 
 from pm_birl._validation import MAX_MAGNITUDE
 from pm_birl.data import demonstrate, rank_by_return, rollouts
@@ -38,7 +38,7 @@ from pm_birl.experiments.schema import (
     UNIT,
     CardKey,
     Config,
-    Expect,
+    FitOptions,
     choice,
     finite_numbers,
     integer,
@@ -99,27 +99,6 @@ ROLLOUT_BETAS = (0.2, 1.0, 5.0, 50.0)
 
 
 # --- field types ------------------------------------------------------------------------
-def _sorted_options(v):
-    """A mapping (or pairs) of fit options as pairs sorted by name; anything else as given."""
-    pairs = list(v.items()) if isinstance(v, dict) else v
-    if isinstance(pairs, list | tuple) and all(
-        isinstance(p, list | tuple) and len(p) == 2 for p in pairs
-    ):
-        return tuple(sorted(((k, x) for k, x in pairs), key=lambda p: str(p[0])))
-    return v
-
-
-_OptionValue = (
-    bool
-    | Annotated[int, Strict()]
-    | Annotated[float, Strict(), Field(allow_inf_nan=False)]
-    | Annotated[str, Strict()]
-)
-_FitOptions = Annotated[
-    tuple[tuple[Annotated[str, Strict(), Field(min_length=1)], _OptionValue], ...],
-    BeforeValidator(_sorted_options),
-    Expect("a mapping of option names to numbers, strings or booleans"),
-]
 _COUNT = integer(1)
 #: A positive scale (beta, prior_scale) within the cap that keeps beta * Q* finite.
 _SCALE = number(f"a finite number > 0 and <= {MAX_MAGNITUDE:g}", gt=0.0, le=MAX_MAGNITUDE)
@@ -273,7 +252,7 @@ class GridworldExperiment(Config):
     seed: integer(0) = 0
     likelihood: choice(LIKELIHOODS) = "boltzmann"
     method: optional(choice(METHODS), "the likelihood's default") = None
-    fit_options: _FitOptions = ()
+    fit_options: FitOptions = ()
     rollout_betas: finite_numbers("a non-empty 1-D sequence of finite numbers > 0", gt=0.0) = (
         ROLLOUT_BETAS
     )

@@ -25,7 +25,15 @@ from typing import Annotated, Any, ClassVar, Literal, Self
 
 import numpy as np
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+    model_validator,
+)
 
 from pm_birl._validation import is_int
 from pm_birl.errors import CardError, ParameterError, PMBirlError
@@ -38,6 +46,7 @@ __all__ = [
     "choice",
     "optional",
     "finite_numbers",
+    "FitOptions",
     "UNIT",
     "POSITIVE",
     "NON_NEGATIVE",
@@ -109,6 +118,31 @@ def finite_numbers(text: str, **bounds: float) -> Any:
     """A non-empty tuple of finite floats within ``bounds`` (a list or an array is taken)."""
     item = Annotated[float, Strict(), Field(allow_inf_nan=False, **bounds)]
     return Annotated[tuple[item, ...], Field(min_length=1), Expect(text)]
+
+
+def _sorted_options(v):
+    """A mapping (or pairs) of fit options as pairs sorted by name; anything else as given."""
+    pairs = list(v.items()) if isinstance(v, dict) else v
+    if isinstance(pairs, list | tuple) and all(
+        isinstance(p, list | tuple) and len(p) == 2 for p in pairs
+    ):
+        return tuple(sorted(((k, x) for k, x in pairs), key=lambda p: str(p[0])))
+    return v
+
+
+_OptionValue = (
+    bool
+    | Annotated[int, Strict()]
+    | Annotated[float, Strict(), Field(allow_inf_nan=False)]
+    | Annotated[str, Strict()]
+)
+#: Keywords of a fitting method: a mapping (or pairs) of names to numbers, strings or
+#: booleans, stored as pairs sorted by name.
+FitOptions = Annotated[
+    tuple[tuple[Annotated[str, Strict(), Field(min_length=1)], _OptionValue], ...],
+    BeforeValidator(_sorted_options),
+    Expect("a mapping of option names to numbers, strings or booleans"),
+]
 
 
 #: A number in ``[0, 1)`` (slip, discount).
