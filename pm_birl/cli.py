@@ -5,6 +5,8 @@
     pm-birl [-v] demo [--seed N] [--draws N] [--tune N] [--chains N]
                       [--json PATH] [--png PATH] [--progress]
     pm-birl [-v] fit CARD [--json PATH] [--png PATH] [--progress]
+    pm-birl [-v] study CARD [--out DIR] [--scheduler ADDRESS] [--workers N]
+                            [--retry-failed] [--no-progress] [--figures]
     pm-birl --version
 
 ``demo`` runs the standard experiment (the defaults of
@@ -24,6 +26,14 @@ metrics and the cosine; its ``--json`` holds
 paths. ``--progress`` shows
 the sampler's progress bar and ``-v`` logs pm_birl's progress to stderr; convergence
 failures are logged as a warning either way.
+
+``study`` runs a study card (:mod:`pm_birl.experiments.study.card`, e.g.
+``models/survey.toml``) on dask.distributed: a local cluster of ``--workers`` processes
+(default: one per core) or the cluster whose scheduler is at ``--scheduler``. Each task is
+written to ``--out`` (default ``study-<name>``) as it finishes; rerunning the same command
+resumes, skipping the finished tasks. At the end it writes ``results.nc`` and
+``results.csv`` there (with ``--figures`` also the survey's figures as PNGs) and prints the
+time table.
 
 Exit status: 0 after a run (whether or not the convergence checks passed: read the
 diagnosis), 2 for bad input -- a usage error, or a :class:`~pm_birl.PMBirlError` such as
@@ -88,6 +98,31 @@ def _parser() -> argparse.ArgumentParser:
     )
     fit.add_argument("card", type=Path, metavar="CARD", help="model card (.toml)")
     outputs(fit, "write the reward heatmap here (default: the card's [output] png)")
+
+    study = sub.add_parser(
+        "study",
+        help="run a study card on dask.distributed (resumable)",
+        description=(
+            "Run every task of a study card (a TOML file, see "
+            "pm_birl.experiments.study.card) not yet finished in --out, on a local dask "
+            "cluster or an existing one."
+        ),
+    )
+    study.add_argument("card", type=Path, metavar="CARD", help="study card (.toml)")
+    study.add_argument(
+        "--out", type=Path, metavar="DIR", help="the study's directory (default study-NAME)"
+    )
+    study.add_argument(
+        "--scheduler", metavar="ADDRESS", help="run on this dask scheduler (tcp://host:port)"
+    )
+    study.add_argument(
+        "--workers", type=int, metavar="N", help="local cluster workers (default: one per core)"
+    )
+    study.add_argument("--retry-failed", action="store_true", help="run the failed tasks again")
+    study.add_argument("--no-progress", action="store_true", help="no progress bar")
+    study.add_argument(
+        "--figures", action="store_true", help="also write the survey's figures as PNGs"
+    )
     return parser
 
 
@@ -142,10 +177,73 @@ def _report_navigation(result, *, json_path: Path | None, png_path: Path | None)
         print(f"wrote {json_path}")
 
 
+def _run_study(args: argparse.Namespace) -> int:
+    from pm_birl.experiments.study import load_study, run_study
+    from pm_birl.experiments.study.figures import time_table
+
+    study = load_study(args.card)
+    out = args.out if args.out is not None else Path(f"study-{study.name}")
+    if args.scheduler is not None and args.workers is not None:
+        from pm_birl.errors import ParameterError
+
+        raise ParameterError(
+            f"--workers {args.workers} sizes a local cluster: leave it out with --scheduler"
+        )
+    print(f"pm-birl study: {study.name!r}, {study.n_tasks} tasks -> {out}", flush=True)
+    client = None
+    if args.scheduler is not None:
+        from distributed import Client
+
+        client = Client(args.scheduler)
+    try:
+        result = run_study(
+            study,
+            client,
+            out=out,
+            workers=args.workers,
+            progressbar=not args.no_progress,
+            retry_failed=args.retry_failed,
+        )
+    finally:
+        if client is not None:
+            client.close()
+    print(repr(result))
+    print()
+    print(time_table(result.dataset).to_string(float_format=lambda x: f"{x:.3g}"))
+    if args.figures:
+        for path in _study_figures(result, out):
+            print(f"wrote {path}")
+    print(f"wrote {out / 'results.nc'} and {out / 'results.csv'}")
+    return 0
+
+
+def _study_figures(result, out: Path) -> list[Path]:
+    from pm_birl.experiments.study import figures
+
+    ds = result.dataset
+    paths = []
+    for name, draw in (
+        ("distance", figures.plot_distance),
+        ("heatmaps", figures.plot_reward_heatmaps),
+        ("nevd", figures.plot_nevd_coverage),
+    ):
+        path = out / f"{name}.png"
+        try:
+            fig = draw(ds)
+        except PMBirlError as exc:  # e.g. an axis the figure cannot show: say so, go on
+            logging.getLogger("pm_birl").warning("no %s figure: %s", name, exc)
+            continue
+        fig.savefig(path, dpi=110)
+        paths.append(path)
+    return paths
+
+
 def _run(args: argparse.Namespace) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
+    if args.command == "study":
+        return _run_study(args)
 
     from pm_birl.experiments.cards import read_card
     from pm_birl.experiments.gridworld import GridworldExperiment, run_experiment

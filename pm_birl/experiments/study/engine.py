@@ -1,0 +1,225 @@
+"""Run a study on dask.distributed: tasks spread over workers, each written as it finishes.
+
+:func:`run_study` expands a study into its tasks, skips those already finished in ``out``
+(a rerun resumes), and submits the rest to a dask ``Client``: the caller's (an existing
+cluster, e.g. ``Client("tcp://scheduler:8786")``), or a ``LocalCluster`` of ``workers``
+single-threaded worker processes that it starts and closes. Each worker runs
+:func:`~pm_birl.experiments.study.worker.run_task`, which compiles a model once per shape
+and swaps the data of every further task into it. The driver writes each result the moment
+it arrives (:class:`~pm_birl.experiments.study.store.StudyStore`), so killing the run
+loses only the tasks in flight.
+
+Tasks of one shape go to the same worker where possible (dask's ``workers=`` hint, with
+``allow_other_workers=True`` so that no worker idles): a study of three shapes on two
+workers compiles each shape on about one worker rather than on every worker.
+
+A task's result depends only on its settings and seeds, never on the worker, the order or
+the other tasks (see :mod:`~pm_birl.experiments.study.tasks` and
+:mod:`~pm_birl.experiments.study.worker`): the same card gives the same results on 1 or 2
+workers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+from pm_birl._validation import check_int
+from pm_birl.errors import ParameterError
+from pm_birl.experiments.study.card import Study, load_study
+from pm_birl.experiments.study.results import StudyResult, collect
+from pm_birl.experiments.study.store import StudyStore
+from pm_birl.experiments.study.tasks import Task, expand
+
+__all__ = ["default_workers", "run_study"]
+
+logger = logging.getLogger(__name__)
+
+
+def default_workers() -> int:
+    """Workers of a local cluster: one per core this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _task_runner(task: Task) -> dict[str, Any]:
+    """What a worker runs (quiet: PyMC's per-fit messages would flood the worker logs)."""
+    from pm_birl.experiments.study.worker import run_task
+
+    quiet = ("pymc", "pymc.sampling", "pymc.stats.convergence", "pytensor")
+    levels = {name: logging.getLogger(name).level for name in quiet}
+    for name in quiet:
+        logging.getLogger(name).setLevel(logging.WARNING)
+    try:
+        return run_task(task)
+    finally:
+        for name, level in levels.items():
+            logging.getLogger(name).setLevel(level)
+
+
+def _shape_group(task: Task) -> tuple:
+    """Tasks likely to share one compiled model (the worker's exact key adds the world's
+    array sizes, which follow from these)."""
+    s = task.settings
+    return (task.spec.likelihood, task.spec.method, s.size, s.n_features, s.beta, s.prior,
+            s.prior_scale)  # fmt: skip
+
+
+@contextlib.contextmanager
+def _client(client, workers: int):
+    if client is not None:
+        yield client
+        return
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+    try:
+        with Client(cluster) as own:
+            yield own
+    finally:
+        cluster.close()
+
+
+@contextlib.contextmanager
+def _progress(enabled: bool, total: int, done: int):
+    """A rich progress bar over the tasks (a live widget in Jupyter, text in a terminal)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    columns = ("study", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, disable=not enabled) as progress:
+        bar = progress.add_task("study", total=total, completed=done)
+        yield lambda: progress.advance(bar)
+
+
+def run_study(
+    study: Study | str | os.PathLike[str],
+    client=None,
+    *,
+    out: str | os.PathLike[str] | None = None,
+    workers: int | None = None,
+    progressbar: bool = True,
+    retry_failed: bool = False,
+) -> StudyResult:
+    """Run every task of ``study`` not yet finished in ``out``; return all the results.
+
+    Parameters
+    ----------
+    study : Study or path
+        A :class:`~pm_birl.experiments.study.card.Study`, or the path of a study card.
+    client : distributed.Client, optional
+        Run on this client's cluster; None starts a ``LocalCluster`` of ``workers``
+        single-threaded processes for this call.
+    out : path, optional
+        The study's directory (see :mod:`~pm_birl.experiments.study.store`): finished
+        tasks there are skipped, new ones written as they finish, and ``results.nc`` and
+        ``results.csv`` written at the end. None keeps the results in memory only.
+    workers : int, optional
+        Workers of the local cluster (default :func:`default_workers`); not allowed with
+        ``client``.
+    progressbar : bool, default True
+        A progress bar over the tasks (rich: a widget in Jupyter, text in a terminal).
+    retry_failed : bool, default False
+        Run again the tasks recorded as failed in ``out`` (by default they count as done).
+
+    Returns
+    -------
+    StudyResult
+        Every task's record, in task order; ``.dataset``, ``.table()``,
+        ``.compilations``.
+
+    Raises
+    ------
+    ParameterError
+        For a bad ``workers`` (or one given with ``client``), ``out`` holding another
+        study, or a bad ``progressbar`` / ``retry_failed``.
+    CardError
+        For a bad study card.
+    """
+    if not isinstance(study, Study):
+        study = load_study(study)
+    for name, flag in (("progressbar", progressbar), ("retry_failed", retry_failed)):
+        if not isinstance(flag, bool):
+            raise ParameterError(f"`{name}` must be True or False, got {flag!r}")
+    if workers is not None:
+        if client is not None:
+            raise ParameterError(
+                f"`workers` = {workers!r} sizes a local cluster: leave it None with `client`"
+            )
+        workers = check_int("workers", workers, lower=1)
+    tasks = expand(study)
+    store = StudyStore(out, study, tasks) if out is not None else None
+    done = store.records() if store is not None else {}
+    if retry_failed:
+        done = {k: r for k, r in done.items() if r.get("status") == "ok"}
+    todo = [t for t in tasks if t.id not in done]
+    logger.info("study %r: %d tasks, %d finished, %d to run", study.name, len(tasks),
+                len(tasks) - len(todo), len(todo))  # fmt: skip
+    start = time.perf_counter()
+    n_workers = 0
+    if todo:
+        with _client(client, workers or default_workers()) as cl:
+            addresses = sorted(cl.scheduler_info()["workers"])
+            n_workers = len(addresses)
+            futures = _submit(cl, todo, addresses)
+            _gather(futures, done, store, len(tasks), progressbar)
+            del futures
+    seconds = time.perf_counter() - start
+    result = StudyResult(
+        study, collect(study, tasks, done), seconds, n_workers, store and store.out
+    )
+    if store is not None:
+        run = {"seconds": seconds, "workers": n_workers, "ran": len(todo)}
+        (Path(store.out) / "run.json").write_text(json.dumps(run))
+        result.save()
+    logger.info("%r", result)
+    return result
+
+
+def _submit(client, todo: list[Task], addresses: list[str]) -> list:
+    groups: dict[tuple, list[Task]] = defaultdict(list)
+    for task in todo:
+        groups[_shape_group(task)].append(task)
+    futures = []
+    for g, (_, members) in enumerate(sorted(groups.items(), key=lambda kv: -len(kv[1]))):
+        # a large group is split over the workers, a small one stays on one
+        n_split = max(1, min(len(addresses), len(members) * len(addresses) // len(todo)))
+        for j, task in enumerate(members):
+            target = addresses[(g + j % n_split) % len(addresses)] if addresses else None
+            futures.append(
+                client.submit(
+                    _task_runner,
+                    task,
+                    key=f"pm-birl-task-{task.id}",
+                    pure=False,
+                    workers=[target] if target else None,
+                    allow_other_workers=True,
+                )
+            )
+    return futures
+
+
+def _gather(futures: list, done: dict, store: StudyStore | None, total: int, bar: bool) -> None:
+    from distributed import as_completed
+
+    with _progress(bar, total, len(done)) as progress:
+        for future in as_completed(futures):
+            record = future.result()
+            done[record["id"]] = record
+            if store is not None:
+                store.write(record)
+            progress()
+            future.release()

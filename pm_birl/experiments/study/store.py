@@ -1,0 +1,123 @@
+"""A study's directory: one file per finished task plus a manifest, so nothing is lost.
+
+Layout of ``OUT``::
+
+    OUT/study.toml        the study card (what the tasks are)
+    OUT/manifest.json     the study's name, seed and its tasks (id and axis values)
+    OUT/tasks/ID.json     one finished task each (status "ok" or "failed")
+    OUT/results.nc        the results Dataset (written at the end; netCDF via h5netcdf)
+    OUT/results.csv       the tidy table, one row per task
+
+Why one file per task rather than one zarr store: a task's result is written by one
+atomic rename (write ``tasks/.ID.PID.tmp``, flush, fsync, ``os.replace``), so a run killed
+at any moment -- SIGKILL included -- leaves each task either finished and complete or
+absent, never a partial file that reads as finished; no two writers ever touch one file,
+so the driver needs no lock and no pre-allocated arrays, and a rerun resumes by listing
+``tasks/``. A task file is named by the task's content hash
+(:attr:`~pm_birl.experiments.study.tasks.Task.id`): a rerun of a changed study reuses the
+results of exactly the tasks that did not change.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+from pm_birl.errors import ParameterError
+from pm_birl.experiments.study.card import Study
+from pm_birl.experiments.study.tasks import Task
+
+__all__ = ["StudyStore"]
+
+logger = logging.getLogger(__name__)
+
+
+def _jsonable(value):
+    """NaN and infinities as None (JSON has none), tuples as lists."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+class StudyStore:
+    """The directory ``out`` of ``study`` (see the module notes).
+
+    Parameters
+    ----------
+    out : path
+        Created if missing. A directory that holds a manifest of another study (another
+        name) is refused.
+    study : Study
+    tasks : list of Task
+        The study's tasks (:func:`~pm_birl.experiments.study.tasks.expand`).
+
+    Raises
+    ------
+    ParameterError
+        If ``out`` is a file, or holds another study.
+    """
+
+    def __init__(self, out: str | os.PathLike[str], study: Study, tasks: list[Task]) -> None:
+        self.out = Path(os.fspath(out))
+        if self.out.exists() and not self.out.is_dir():
+            raise ParameterError(f"`out` = {str(self.out)!r} is a file: expected a directory")
+        manifest = self.out / "manifest.json"
+        if manifest.exists():
+            try:
+                name = json.loads(manifest.read_text())["name"]
+            except (json.JSONDecodeError, KeyError, TypeError):
+                name = None
+            if name != study.name:
+                raise ParameterError(
+                    f"`out` = {str(self.out)!r} holds the study {name!r}, not {study.name!r}: "
+                    "give another directory (or remove it)"
+                )
+        self.tasks_dir.mkdir(parents=True, exist_ok=True)
+        self._write(self.out / "study.toml", study.to_toml())
+        body = {
+            "name": study.name,
+            "seed": study.seed,
+            "n_tasks": len(tasks),
+            "axes": study.axis_names,
+            "tasks": [{"id": t.id, "coords": t.coords} for t in tasks],
+        }
+        self._write(manifest, json.dumps(_jsonable(body), indent=1))
+        for stale in self.tasks_dir.glob(".*.tmp"):  # left by a run that was killed
+            stale.unlink(missing_ok=True)
+
+    @property
+    def tasks_dir(self) -> Path:
+        return self.out / "tasks"
+
+    def _write(self, path: Path, text: str) -> None:
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        with tmp.open("w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+
+    def write(self, record: dict[str, Any]) -> None:
+        """Write one finished task's record, atomically."""
+        self._write(self.tasks_dir / f"{record['id']}.json", json.dumps(_jsonable(record)))
+
+    def records(self) -> dict[str, dict[str, Any]]:
+        """The finished tasks' records by id (a file that does not parse is ignored)."""
+        out = {}
+        for path in sorted(self.tasks_dir.glob("*.json")):
+            try:
+                record = json.loads(path.read_text())
+            except (json.JSONDecodeError, UnicodeDecodeError, OSError):
+                logger.warning("ignoring unreadable task file %s", path)
+                continue
+            if isinstance(record, dict) and record.get("id") == path.stem:
+                out[path.stem] = record
+        return out
