@@ -48,6 +48,7 @@ __all__ = [
     "successor_features",
     "policy_iteration",
     "warm_start",
+    "canonical",
     "q_from_psi",
     "mask_unavailable",
     "tie_tolerance",
@@ -253,7 +254,46 @@ def policy_iteration(m, w, pi0, settings):
         atol = tie_tolerance(Q, settings.tol, iterative)
         if improve(m, Q, pi, atol) == 0:
             break
+    pi, psi, Q = canonical(m, w, pi, psi, Q, settings)
     return pi, psi, Q, steps
+
+
+@_jit
+def canonical(m, w, pi, psi, Q, settings):
+    """The canonical optimal policy: in each state the lowest available action whose value is
+    within :func:`tie_tolerance` of the best; ``(pi, psi, Q)`` unchanged when ``pi`` is it.
+
+    Which of several tied actions an optimal policy takes changes ``Q*`` only by rounding,
+    but it depends on where policy iteration started (the per-thread cache's last policy,
+    or PolicyWalk's current one), and NUTS amplifies a last-bit difference into different
+    draws. Choosing among ties by index makes ``Q*``, and so every draw, a function of
+    ``w`` alone: the same seed gives the same draws whatever ran before on the thread
+    (chains on 1 or 4 threads, a study task on a reused worker). The canonical policy's
+    successor features are evaluated from zero (one solve, only when ``pi`` was not
+    canonical).
+    """
+    S, A, K = m.features.shape
+    atol = tie_tolerance(Q, settings.tol, S > settings.dense_max_states)
+    pic = pi.copy()
+    changed = False
+    for s in range(S):
+        if m.terminal[s]:
+            continue
+        best = NEG_INF
+        for a in range(A):
+            if m.action_mask[s, a] and Q[s, a] > best:
+                best = Q[s, a]
+        for a in range(A):
+            if m.action_mask[s, a] and Q[s, a] >= best - atol:
+                if a != pi[s]:
+                    pic[s] = a
+                    changed = True
+                break
+    if not changed:
+        return pi, psi, Q
+    X = evaluate(m, pic, m.features, settings, np.zeros((S, K)))
+    psi = lift(m, X, m.features)
+    return pic, psi, q_from_psi(m, psi, w)
 
 
 @_jit
@@ -275,6 +315,7 @@ def warm_start(m, w, pi, psi, settings):
     Q = q_from_psi(m, psi, w)
     atol = tie_tolerance(Q, settings.tol, m.features.shape[0] > settings.dense_max_states)
     if is_greedy(m, Q, pi, atol):
+        pi, psi, Q = canonical(m, w, pi, psi, Q, settings)
         return pi, psi, Q, 0
     pi1 = pi.copy()
     improve(m, Q, pi1, atol)
