@@ -21,6 +21,31 @@ def _finite_start(model: pm.Model) -> bool:
     return bool(np.isfinite(logp(point)) and np.all(np.isfinite(dlogp(point))))
 
 
+class _PathRecorder:
+    """An optimiser callback keeping ``w`` after each step, where ``w``'s value variable is
+    ``w`` itself (an untransformed prior: normal, laplace); ``ok`` is False otherwise.
+
+    ``find_MAP`` optimises the model's continuous value variables, raveled in order, so
+    ``w`` is the slice of the iterate at its offset.
+    """
+
+    def __init__(self, model: pm.Model) -> None:
+        point = model.initial_point()
+        names = [v.name for v in model.continuous_value_vars]
+        self.ok = "w" in names
+        self.path: list[np.ndarray] = []
+        offset = 0
+        for name in names:
+            size = int(np.size(point[name]))
+            if name == "w":
+                self.slice = slice(offset, offset + size)
+            offset += size
+
+    def __call__(self, x, *args, **kwargs) -> None:
+        x = np.asarray(getattr(x, "x", x), dtype=np.float64)
+        self.path.append(x[self.slice].copy())
+
+
 def fit_map(model: pm.Model, random_seed, progressbar: bool, kwargs: dict) -> xr.DataTree:
     """:func:`pymc.find_MAP` from the initial point, jittered where it is not finite.
 
@@ -28,13 +53,18 @@ def fit_map(model: pm.Model, random_seed, progressbar: bool, kwargs: dict) -> xr
     ``find_MAP``), the optimiser starts at the model's initial point, unless the log
     posterior or its gradient is not finite there (the unit gauge of the preference model
     at ``w_raw = 0``, where ``w`` is undefined): then at a point jittered with
-    ``random_seed``. A failure the optimiser reports is logged as a warning.
+    ``random_seed``. A failure the optimiser reports is logged as a warning. Where
+    ``w`` is optimised untransformed, an ``optimization`` group holds its iterate after
+    each step (``w``, dims ``(step, feature)``).
     """
     if "jitter" not in kwargs and "start" not in kwargs:
         # PyMC 6.4 warns unless the choice is explicit
         kwargs["jitter"] = not _finite_start(model)
         if kwargs["jitter"]:
             logger.info("the log posterior is not finite at the initial point: jittering it")
+    record = _PathRecorder(model) if "callback" not in kwargs and "vars" not in kwargs else None
+    if record is not None and record.ok:
+        kwargs["callback"] = record
     idata = pm.find_MAP(
         model=model,
         random_seed=random_seed,
@@ -42,6 +72,17 @@ def fit_map(model: pm.Model, random_seed, progressbar: bool, kwargs: dict) -> xr
         return_inferencedata=True,
         **kwargs,
     )
+    if record is not None and record.ok and record.path:
+        path = np.stack(record.path)
+        idata["optimization"] = xr.DataTree(
+            xr.Dataset(
+                {"w": (("step", "feature"), path)},
+                coords={"step": np.arange(path.shape[0]),
+                        "feature": idata["posterior"]["w"].coords[
+                            idata["posterior"]["w"].dims[-1]].values},
+                attrs={"w": "the optimiser's iterate of w after each step"},
+            )
+        )  # fmt: skip
     if "optimizer_result" in idata.children:
         res = idata["optimizer_result"]
         if "success" in res.data_vars and not bool(res["success"].values):

@@ -169,6 +169,11 @@ def test_fit_returns_draws_in_the_posterior_form():
     assert res.method == "avril" and res.diagnosis is None and res.seconds > 0
     assert res.idata["optimization"]["loss"].shape == (50,)
     assert res.idata["variational"]["q_table"].shape == (9, 4)
+    # the path of the variational mean ends at the fitted mean, and moved on the way
+    path = res.idata["optimization"]["w"]
+    assert path.dims == ("step", "feature") and path.shape == (50, 2)
+    np.testing.assert_array_equal(path.values[-1], res.idata["variational"]["mu"].values)
+    assert not np.allclose(path.values[0], path.values[-1])
     again = avril(world, demos, n_steps=50, n_draws=30, random_seed=7)
     np.testing.assert_array_equal(post["w"].values, again.idata["posterior"]["w"].values)
     other = avril(world, demos, n_steps=50, n_draws=30, random_seed=8)

@@ -60,6 +60,11 @@ def test_map_is_one_flagged_draw_at_a_local_maximum(world, model):
     rng = np.random.default_rng(0)
     for _ in range(5):
         assert logp({"w": w_map + 0.05 * rng.normal(size=2)}) < best
+    # the optimiser's path of w: from the start to the optimum, climbing
+    path = res.idata["optimization"]["w"]
+    assert path.dims == ("step", "feature") and path.shape[0] >= 2
+    np.testing.assert_allclose(path.values[-1], w_map)
+    assert logp({"w": path.values[0]}) < best
 
 
 def test_advi_gives_independent_draws_and_a_loss_trace(world, model):
@@ -68,6 +73,11 @@ def test_advi_gives_independent_draws_and_a_loss_trace(world, model):
     assert not res.point_estimate and res.diagnosis is None
     loss = res.idata["optimization"]["loss"].values
     assert loss.shape == (3000,) and loss[-300:].mean() < loss[:300].mean()
+    # the variational mean of w after every 3000 // 200 = 15 steps (and the last)
+    path = res.idata["optimization"]["w"]
+    assert path.dims == ("w_step", "feature")
+    assert list(path["w_step"].values) == list(range(15, 3001, 15))
+    assert np.linalg.norm(path.values[-1] - res.w_mean()) < 0.2  # the mean of 200 draws
 
 
 def test_avril_through_fit_equals_the_direct_call(world, model):

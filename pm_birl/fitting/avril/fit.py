@@ -144,7 +144,9 @@ def avril(
     FitResult
         ``idata`` groups: ``posterior`` (``w``, dims ``(chain, draw, feature)``, one
         chain of ``n_draws`` independent draws), ``optimization`` (``loss``, dims
-        ``step``) and ``variational`` (the fitted ``mu``, ``sigma`` and ``q_table``).
+        ``step``; with ``reward="linear"`` also ``w``, dims ``(step, feature)``, the
+        variational mean of ``w`` after each step) and ``variational`` (the fitted
+        ``mu``, ``sigma`` and ``q_table``).
         ``diagnosis`` is None: the draws are independent, so MCMC diagnostics do not
         apply (check the loss trace instead).
 
@@ -226,10 +228,13 @@ def avril(
     step = pytensor.function([], loss, updates=updates)
 
     trace = np.empty(n_steps)
+    path = np.empty((n_steps, K)) if reward == "linear" else None
     with _progress(progressbar) as progress:
         task = progress.add_task("AVRIL", total=n_steps)
         for t in range(n_steps):
             trace[t] = step()
+            if path is not None:
+                path[t] = mu_sh.get_value(borrow=True)
             progress.update(task, advance=1)
     if not np.isfinite(trace[-1]):
         raise ParameterError(
@@ -288,6 +293,10 @@ def avril(
         coords={"feature": coords, "state": state_c, "action": action_c},
     )
     optimization = xr.Dataset({"loss": ("step", trace)}, coords={"step": np.arange(n_steps)})
+    if path is not None:  # the variational mean of w after each step
+        optimization["w"] = xr.DataArray(
+            path, dims=("step", "feature"), coords={"feature": coords}
+        )
     idata = xr.DataTree.from_dict(
         {"posterior": posterior, "optimization": optimization, "variational": variational}
     )
