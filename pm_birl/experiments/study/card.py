@@ -27,10 +27,12 @@ A study card is a TOML file::
 Every check runs when the study is built, before any world is made or model compiled: an
 unknown table, key or axis, an empty axis, a bad value (named by ``axes.NAME[i]``), an
 unknown method, a likelihood/method combination that cannot run, and settings that do
-not fit together (e.g. both ``coverage`` and ``n_trajectories``, or a preference method
-with the pairs design's isolated pairs as its only data) raise
-:class:`~pm_birl.errors.ParameterError` (keyword construction) or
-:class:`~pm_birl.errors.CardError` (a card: the message starts with the file name).
+not fit together (e.g. both ``coverage`` and ``n_trajectories``, ``n_trajectories`` with
+the pairs design, or a combination of axis values whose world would not fit in memory)
+raise :class:`~pm_birl.errors.ParameterError` (keyword construction) or
+:class:`~pm_birl.errors.CardError` (a card: the message starts with the file's path).
+A method's own ``options`` are checked by the method, when its first task fits: a
+rejected option makes those tasks fail (recorded with the error), not the study.
 """
 
 from __future__ import annotations
@@ -41,16 +43,17 @@ import tomllib
 from collections.abc import Mapping
 from os import PathLike
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Annotated, Any, ClassVar
 
 import tomli_w
-from pydantic import model_validator
+from pydantic import Strict, model_validator
 
 from pm_birl._validation import MAX_MAGNITUDE
 from pm_birl.errors import CardError, ParameterError
 from pm_birl.experiments.schema import (
     UNIT,
     Config,
+    Expect,
     FitOptions,
     choice,
     finite_numbers,
@@ -285,12 +288,20 @@ class Study(Config):
         For anything that cannot run (see the module notes), before any fit.
     """
 
-    name: str = "study"
-    axes: tuple[tuple[str, tuple], ...]
+    name: Annotated[str, Strict(), Expect("a non-empty string without '/'")] = "study"
+    axes: Annotated[
+        tuple[tuple[str, tuple], ...],
+        Expect("a mapping of axis names to non-empty lists of values"),
+    ]
     replicates: _COUNT = 1
     seed: integer(0) = 0
-    fixed: tuple[tuple[str, Any], ...] = ()
-    methods: tuple[tuple[str, MethodSpec], ...] = ()
+    fixed: Annotated[
+        tuple[tuple[str, Any], ...], Expect("a mapping of TaskSettings names to values")
+    ] = ()
+    methods: Annotated[
+        tuple[tuple[str, MethodSpec], ...],
+        Expect("a mapping of method labels to mappings of MethodSpec settings"),
+    ] = ()
 
     card_tables: ClassVar[dict] = {}
 
@@ -300,6 +311,11 @@ class Study(Config):
         if not isinstance(data, Mapping):
             return data
         data = dict(data)
+        if "axes" not in data:
+            raise ParameterError(
+                "`axes` is missing: give the settings that vary, `method` at least, e.g. "
+                "axes={'method': ['birl', 'avril']}"
+            )
         axes = data.get("axes")
         if isinstance(axes, Mapping):
             data["axes"] = tuple((str(k), _as_tuple(str(k), v)) for k, v in axes.items())
@@ -315,11 +331,15 @@ class Study(Config):
 
     @model_validator(mode="after")
     def _valid(self) -> Study:
-        if not isinstance(self.name, str) or not self.name or "/" in self.name:
+        if not self.name or "/" in self.name:
             raise ParameterError(
                 f"`name` must be a non-empty string without '/', got {self.name!r}"
             )
         names = [n for n, _ in self.axes]
+        if "cores" in names:
+            raise ParameterError(
+                "`axes.cores`: cores is a machine setting, not an axis: set it in `settings`"
+            )
         unknown = [n for n in names if n not in AXES]
         if unknown:
             raise ParameterError(
@@ -329,34 +349,54 @@ class Study(Config):
         if "method" not in names:
             raise ParameterError("`axes.method` is missing: name the methods to compare")
         fixed = dict(self.fixed)
-        both = sorted(set(fixed) & set(names))
+        both = [n for n in names if n in fixed]
         if both:
             raise ParameterError(
-                f"`{both[0]}` is both a fixed setting and an axis: give it in one place"
+                f"`{both[0]}` is both a fixed setting (`settings.{both[0]}` = "
+                f"{shown(fixed[both[0]])}) and an axis (`axes.{both[0]}`): give it in one place"
             )
-        if "cores" in names:
-            raise ParameterError("`axes.cores`: cores is a machine setting, not an axis")
+        if "coverage" in fixed | dict(self.axes) and "n_trajectories" in fixed | dict(self.axes):
+            where = {
+                n: "axes" if n in names else "settings" for n in ("coverage", "n_trajectories")
+            }
+            raise ParameterError(
+                f"both `{where['coverage']}.coverage` and `{where['n_trajectories']}."
+                "n_trajectories` are given: the amount of data is either a fraction of the "
+                "states (coverage) or a number of trajectories (n_trajectories), give one"
+            )
+        for i, label in enumerate(dict(self.axes)["method"]):
+            if not isinstance(label, str) or label not in self.method_specs:
+                raise ParameterError(
+                    f"`axes.method[{i}]` = {shown(label)} is not a method: expected one of "
+                    f"{sorted(self.method_specs)} (or define it in `methods`, a card's "
+                    "[methods.LABEL] table)"
+                )
         try:
-            TaskSettings(**self._fixed_with(self._first_values()))
+            TaskSettings(**self._fixed_with({}))
         except ParameterError as exc:
-            raise ParameterError(f"`settings` (the fixed settings): {exc}") from None
-        for axis, values in self.axes:
+            try:  # fixed settings that need an axis (e.g. its smaller size)
+                TaskSettings(**self._fixed_with(self._first_values()))
+            except ParameterError:
+                raise ParameterError(f"`settings` (the fixed settings): {exc}") from None
+        for axis, values in self.axes:  # each value on its own
             if axis == "method":
-                for i, label in enumerate(values):
-                    if not isinstance(label, str) or label not in self.method_specs:
-                        raise ParameterError(
-                            f"`axes.method[{i}]` = {shown(label)} is not a method: expected "
-                            f"one of {sorted(self.method_specs)} (or define it under "
-                            f"[methods.{label}])"
-                        )
                 continue
             for i, v in enumerate(values):
                 try:
-                    TaskSettings(**self._fixed_with(self._first_values() | {axis: v}))
+                    TaskSettings(**self._fixed_with({axis: v}))
                 except ParameterError as exc:
-                    raise ParameterError(f"`axes.{axis}[{i}]` = {shown(v)}: {exc}") from None
-        for combo in self.configurations():
-            settings = self.task_settings(combo)  # every combination of the axes
+                    try:  # a value that needs the other axes (e.g. a smaller n_features)
+                        TaskSettings(**self._fixed_with(self._first_values() | {axis: v}))
+                    except ParameterError:
+                        raise ParameterError(f"`axes.{axis}[{i}]` = {shown(v)}: {exc}") from None
+        for combo in self.configurations():  # every combination of the axes
+            try:
+                settings = self.task_settings(combo)
+            except ParameterError as exc:
+                where = ", ".join(f"{k} = {shown(v)}" for k, v in combo.items())
+                raise ParameterError(
+                    f"`axes`: the combination {where} cannot run: {exc}"
+                ) from None
             self._check_method(self.method_specs[combo["method"]], settings, combo)
         return self
 
@@ -443,7 +483,8 @@ class Study(Config):
                 label: {
                     k: (dict(v) if k == "options" else v)
                     for k, v in spec.settings().items()
-                    if v is not None and v != () and not (k == "iterations" and v == 10)
+                    # options always: an empty table clears a preset's options
+                    if k == "options" or (v is not None and not (k == "iterations" and v == 10))
                 }
                 for label, spec in self.methods
             }
@@ -462,6 +503,13 @@ def _method_spec(label: str, value) -> tuple[str, MethodSpec]:
     base = dict(METHOD_PRESETS.get(label, {}))
     if "likelihood" in value and "method" not in value and label in METHOD_PRESETS:
         base.pop("method")
+    missing = [k for k in ("likelihood", "method") if k not in base | dict(value)]
+    if missing:
+        raise ParameterError(
+            f"`methods.{label}` needs `{missing[0]}`: a label that is not one of "
+            f"{sorted(METHOD_PRESETS)} defines its `likelihood` (one of {list(METHODS_OF)}) "
+            f"and its `method` (one of {list(METHODS)})"
+        )
     try:
         return label, MethodSpec(**(base | dict(value)))
     except ParameterError as exc:
@@ -483,17 +531,24 @@ def load_study(path: str | PathLike[str]) -> Study:
     ------
     CardError
         The file is missing or not TOML, holds an unknown table or key, or describes a study
-        that cannot run; the message starts with the file name and names the entry.
+        that cannot run; the message starts with the file's path (as given) and names the
+        entry.
     """
     path = Path(os.fspath(path))
-    source = path.name
+    source = str(path)
     try:
         with path.open("rb") as fh:
             tables = tomllib.load(fh)
     except FileNotFoundError:
-        raise CardError(f"{path}: no such study card") from None
+        raise CardError(f"{source}: no such study card") from None
+    except IsADirectoryError:
+        raise CardError(f"{source}: is a directory, not a study card") from None
+    except OSError as exc:
+        raise CardError(f"{source}: cannot read the study card: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise CardError(f"{source}: not a TOML file ({exc})") from None
+    except UnicodeDecodeError as exc:  # tomllib decodes the bytes as UTF-8 first
+        raise CardError(f"{source}: not a TOML file (not UTF-8 text: {exc})") from None
     for name, body in tables.items():
         if name not in _TABLES:
             raise CardError(
