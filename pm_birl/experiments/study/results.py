@@ -23,7 +23,7 @@ import xarray as xr
 
 from pm_birl.errors import ParameterError
 from pm_birl.experiments.study.card import Study, load_study
-from pm_birl.experiments.study.store import StudyStore
+from pm_birl.experiments.study.store import StudyStore, write_atomic
 from pm_birl.experiments.study.tasks import Task, expand
 
 __all__ = ["SCALARS", "StudyResult", "load_results"]
@@ -79,7 +79,8 @@ class StudyResult:
 
     @property
     def compilations(self) -> int:
-        """Models compiled (or built) by the run's tasks."""
+        """Models compiled (or built) by the tasks of these records (those of earlier runs
+        of a resumed study included)."""
         return int(sum(bool(r.get("compiled")) for r in self.records))
 
     @property
@@ -181,7 +182,7 @@ class StudyResult:
         tmp = target / f".results.nc.{os.getpid()}.tmp"
         self.dataset.to_netcdf(tmp, engine="h5netcdf")
         os.replace(tmp, target / "results.nc")
-        self.table().to_csv(target / "results.csv", index=False)
+        write_atomic(target / "results.csv", self.table().to_csv(index=False))
         return target
 
     def __repr__(self) -> str:
@@ -200,7 +201,8 @@ def collect(study: Study, tasks: list[Task], done: dict[str, dict]) -> list[dict
 
 def load_results(out: str | os.PathLike[str]) -> StudyResult:
     """The results of the study in directory ``out`` (its card and its finished tasks),
-    whether or not the run finished.
+    whether or not the run finished; it only reads ``out``, so it may look at a run in
+    progress.
 
     Raises
     ------
@@ -213,7 +215,7 @@ def load_results(out: str | os.PathLike[str]) -> StudyResult:
         raise ParameterError(f"`out` = {str(out)!r} holds no study (no study.toml)")
     study = load_study(card)
     tasks = expand(study)
-    store = StudyStore(out, study, tasks)
+    store = StudyStore(out, study, tasks, writable=False)  # a run may be writing there
     meta = {}
     if (out / "run.json").exists():
         meta = json.loads((out / "run.json").read_text())
