@@ -313,7 +313,9 @@ def solve(key, use_cache, m, w, dense_max, tol):
     the successor features of the optimal policy found (arrays of their own).
 
     Raises :class:`~pm_birl.errors.WorldError` naming the array, the index and the bound
-    where the arrays are not a valid MDP (:func:`check_world`); the shapes of ``m`` must
+    where the arrays are not a valid MDP (:func:`check_world`: CSR structure, indices,
+    probabilities and row sums, a non-terminal state without an action or no non-terminal
+    state, features NaN, infinite or above ``MAX_MAGNITUDE``); the shapes of ``m`` must
     agree (the Op checks them).
     """
     Q, psi, view, code = _solve(key, use_cache, m, w, dense_max, tol)

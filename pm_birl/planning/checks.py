@@ -13,12 +13,14 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from pm_birl._validation import MAX_MAGNITUDE
 from pm_birl.errors import WorldError
 from pm_birl.mdp import ROW_SUM_TOL
 
 __all__ = ["check_world", "raise_world_error"]
 
 _jit = numba.njit(cache=True, nogil=True)
+_MAX_TEXT = f"{MAX_MAGNITUDE:g}"  # a global string: numba freezes it as a constant
 
 #: Kinds of :func:`check_world` codes (``code = kind + 16 * index``; 0: valid).
 _BAD_INDPTR_ENDS = 1
@@ -28,6 +30,8 @@ _BAD_PROB = 4
 _BAD_ROW_SUM = 5
 _STRAY_ROW = 6
 _BAD_FEATURE = 7
+_DEAD_STATE = 8
+_ALL_TERMINAL = 9
 
 
 @_jit
@@ -38,8 +42,11 @@ def check_world(m):
     safety and a meaningful ``Q*``: ``indptr`` starts at 0, ends at ``nnz`` and never
     decreases; ``0 <= indices < S``; ``probs`` finite and ``>= 0``; each row of an
     available action of a non-terminal state sums to 1 within ``ROW_SUM_TOL``, other rows
-    are empty; ``features`` finite. The shapes are checked by the caller. One pass over the
-    arrays: ``O(S A K + nnz)``, run only when the world is not already in the cache.
+    are empty; every non-terminal state has an available action, and some state is not
+    terminal; ``features`` finite and of magnitude at most
+    :data:`~pm_birl._validation.MAX_MAGNITUDE` (larger ones overflow ``Q*`` to ``inf`` and
+    the logp to NaN). The shapes are checked by the caller. One pass over the arrays:
+    ``O(S A K + nnz)``, run only when the world is not already in the cache.
     """
     S, A, K = m.features.shape
     nnz = m.indices.shape[0]
@@ -67,11 +74,23 @@ def check_world(m):
             total += p
         if live and abs(total - 1.0) > ROW_SUM_TOL:
             return _BAD_ROW_SUM + 16 * r
+    n_live = 0
+    for s in range(S):
+        if m.terminal[s]:
+            continue
+        n_live += 1
+        available = False
+        for a in range(A):
+            available = available or m.action_mask[s, a]
+        if not available:
+            return _DEAD_STATE + 16 * s
+    if n_live == 0:
+        return _ALL_TERMINAL
     i = 0
     for s in range(S):
         for a in range(A):
             for k in range(K):
-                if not np.isfinite(m.features[s, a, k]):
+                if not abs(m.features[s, a, k]) <= MAX_MAGNITUDE:  # NaN fails too
                     return _BAD_FEATURE + 16 * i
                 i += 1
     return 0
@@ -132,6 +151,22 @@ def raise_world_error(code, S, A, K, nnz):
             + str((i // K) % A)
             + ", "
             + str(i % K)
-            + "] is NaN or infinite; features must be finite"
+            + "] is NaN, infinite or of magnitude above MAX_MAGNITUDE = "
+            + _MAX_TEXT
+            + "; features must be finite and at most that in magnitude (larger ones "
+            "overflow Q*)"
+        )
+    if kind == _DEAD_STATE:
+        raise WorldError(
+            "state "
+            + str(i)
+            + " is not terminal but has no available action (action_mask["
+            + str(i)
+            + ", :] is all False); give it an action or mark it terminal"
+        )
+    if kind == _ALL_TERMINAL:
+        raise WorldError(
+            "terminal marks all " + str(S) + " states terminal; a world needs at least one "
+            "non-terminal state to act in"
         )
     raise WorldError("invalid world arrays (check code " + str(code) + ")")

@@ -53,7 +53,27 @@ def _bad(kind):
         a["probs"] = a["probs"][:-1]
     elif kind == "short_terminal":
         a["terminal"] = a["terminal"][:-1]
+    elif kind == "huge_feature":
+        a["features"][2, 1, 1] = 1e51  # finite, but Q* of such features overflows
+    elif kind == "dead_state":
+        _empty_rows(a, 5)
+        a["action_mask"][5] = False
+    elif kind == "all_terminal":
+        for s in range(len(a["terminal"])):
+            _empty_rows(a, s)
+        a["action_mask"][:] = False
+        a["terminal"][:] = True
     return a
+
+
+def _empty_rows(a, s):
+    """Remove the transition rows of state ``s`` from the CSR arrays ``a``, in place."""
+    n_actions = a["action_mask"].shape[1]
+    lo, hi = a["indptr"][s * n_actions], a["indptr"][(s + 1) * n_actions]
+    a["indices"] = np.delete(a["indices"], np.s_[lo:hi])
+    a["probs"] = np.delete(a["probs"], np.s_[lo:hi])
+    a["indptr"][s * n_actions + 1 : (s + 1) * n_actions + 1] = lo
+    a["indptr"][(s + 1) * n_actions + 1 :] -= hi - lo
 
 
 MATCH = {
@@ -68,6 +88,9 @@ MATCH = {
     "short_indptr": r"transition_indptr has length 64; it must be S \* A \+ 1 = 65",
     "short_probs": r"transition_probs has length",
     "short_terminal": r"terminal has length 15; it must be S = 16",
+    "huge_feature": r"features\[2, 1, 1\] is NaN, infinite or of magnitude above MAX_MAGNITUDE",
+    "dead_state": r"state 5 is not terminal but has no available action",
+    "all_terminal": r"terminal marks all 16 states terminal",
 }
 
 
