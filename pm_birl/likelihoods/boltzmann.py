@@ -15,6 +15,7 @@ from pytensor.raise_op import CheckAndRaise
 
 from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError
+from pm_birl.likelihoods.containers import PairData, WorldData, checked_data
 from pm_birl.likelihoods.spec import record_spec
 from pm_birl.ops.optimal_q import MDPTensors, optimal_q
 from pm_birl.planning import as_mdp
@@ -28,16 +29,22 @@ def world_data(mdp) -> MDPTensors:
 
     Names: ``features`` (dims state, action, feature), ``transition_indptr``,
     ``transition_indices``, ``transition_probs``, ``action_mask`` (dims state, action)
-    and ``terminal`` (dims state). Replace them with ``pm.set_data`` (or nutpie's
-    ``with_data``) to reuse a compiled model on another world of the same shape.
+    and ``terminal`` (dims state). Replace them with :func:`~pm_birl.swap_data` (which
+    validates the new world) to reuse a compiled model on another world of the same shape.
+    They are :class:`~pm_birl.likelihoods.containers.WorldData`: a raw ``pm.set_data`` of
+    a NaN entry or of a wrong dtype raises :class:`~pm_birl.errors.WorldError`.
     """
+
+    def data(name, value, dims=None):
+        return checked_data(name, value, dims=dims, kind=WorldData)
+
     return MDPTensors(
-        features=pm.Data("features", mdp.features, dims=("state", "action", "feature")),
-        indptr=pm.Data("transition_indptr", mdp.indptr),
-        indices=pm.Data("transition_indices", mdp.indices),
-        probs=pm.Data("transition_probs", mdp.probs),
-        action_mask=pm.Data("action_mask", mdp.action_mask, dims=("state", "action")),
-        terminal=pm.Data("terminal", mdp.terminal, dims="state"),
+        features=data("features", mdp.features, ("state", "action", "feature")),
+        indptr=data("transition_indptr", mdp.indptr),
+        indices=data("transition_indices", mdp.indices),
+        probs=data("transition_probs", mdp.probs),
+        action_mask=data("action_mask", mdp.action_mask, ("state", "action")),
+        terminal=data("terminal", mdp.terminal, "state"),
         discount=mdp.discount,
     )
 
@@ -170,9 +177,9 @@ def boltzmann_model(
     coords = {**_world_coords(world, mdp), "demo": np.arange(len(demos))}
     with pm.Model(coords=coords) as model:
         tensors = world_data(mdp)
-        demo_state = pm.Data("demo_state", demos.states, dims="demo")
-        demo_action = pm.Data("demo_action", demos.actions, dims="demo")
-        pm.Data("demo_trajectory", demos.trajectory, dims="demo")
+        demo_state = checked_data("demo_state", demos.states, dims="demo", kind=PairData)
+        demo_action = checked_data("demo_action", demos.actions, dims="demo", kind=PairData)
+        checked_data("demo_trajectory", demos.trajectory, dims="demo", kind=PairData)
         w = weight_prior("w", prior, scale=prior_scale, n_features=mdp.n_features)
         b = rationality(beta)
         Q = optimal_q(w, tensors, cache=cache)

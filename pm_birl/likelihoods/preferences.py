@@ -16,17 +16,39 @@ from __future__ import annotations
 import numpy as np
 import pymc as pm
 import pytensor.tensor as pt
+from pytensor.raise_op import CheckAndRaise
 
 from pm_birl.data.preferences import Preferences
 from pm_birl.errors import DemonstrationError, ParameterError
+from pm_birl.likelihoods.containers import PairData, checked_data
 from pm_birl.likelihoods.spec import record_spec
 from pm_birl.planning import as_mdp
 from pm_birl.priors import rationality, weight_prior
 
-__all__ = ["NORMALIZATIONS", "preference_model"]
+__all__ = ["NORMALIZATIONS", "checked_difference", "preference_model"]
 
 #: Gauges of ``w`` that :func:`preference_model` offers: ``None`` (``w`` free) or ``"unit"``.
 NORMALIZATIONS = (None, "unit")
+
+_COUNTS_CHECK = CheckAndRaise(
+    DemonstrationError,
+    "phi_worse, phi_better: every feature count must be finite, and so must "
+    "phi_better - phi_worse (pm_birl.swap_data validates new preferences)",
+)
+
+
+def checked_difference(phi_worse, phi_better):
+    """``phi_better - phi_worse`` behind an in-graph check that it is finite.
+
+    A check that travels with the data, as the Boltzmann likelihood's
+    (:func:`~pm_birl.likelihoods.boltzmann.checked_states`): whatever put the counts in
+    (``pm.set_data``, nutpie's ``with_data``), a NaN or infinite count, or a difference
+    that overflows, raises :class:`~pm_birl.errors.DemonstrationError` in every
+    evaluation instead of a NaN logp. It costs ``O(P K)``, the order of the likelihood
+    itself.
+    """
+    diff = phi_better - phi_worse
+    return _COUNTS_CHECK(diff, pt.all(pt.isfinite(diff)))
 
 
 def preference_model(
@@ -131,9 +153,11 @@ def preference_model(
     phi_better = preferences.phi_better
     coords = {"feature": list(mdp.feature_names), "pair": np.arange(preferences.n_pairs)}
     with pm.Model(coords=coords) as model:
-        worse = pm.Data("phi_worse", phi_worse, dims=("pair", "feature"))
-        better = pm.Data("phi_better", phi_better, dims=("pair", "feature"))
-        preferred = pm.Data("preferred", np.ones(preferences.n_pairs, dtype=np.int64), dims="pair")
+        worse = checked_data("phi_worse", phi_worse, dims=("pair", "feature"), kind=PairData)
+        better = checked_data("phi_better", phi_better, dims=("pair", "feature"), kind=PairData)
+        preferred = checked_data(
+            "preferred", np.ones(preferences.n_pairs, dtype=np.int64), dims="pair", kind=PairData
+        )
         if normalize == "unit":
             w_raw = weight_prior("w_raw", prior, scale=prior_scale, n_features=mdp.n_features)
             w = pm.Deterministic("w", w_raw / pt.sqrt(pt.sum(w_raw**2)), dims="feature")
@@ -141,7 +165,10 @@ def preference_model(
             w = weight_prior("w", prior, scale=prior_scale, n_features=mdp.n_features)
         b = rationality(beta)
         pm.Bernoulli(
-            "preferences", logit_p=b * ((better - worse) @ w), observed=preferred, dims="pair"
+            "preferences",
+            logit_p=b * (checked_difference(worse, better) @ w),
+            observed=preferred,
+            dims="pair",
         )
     return record_spec(
         model,

@@ -31,6 +31,7 @@ from pm_birl.likelihoods.boltzmann import (
     _world_coords,
     world_data,
 )
+from pm_birl.likelihoods.containers import PairData, checked_data
 from pm_birl.likelihoods.spec import model_spec, record_spec
 from pm_birl.ops.optimal_q import optimal_q
 from pm_birl.ops.trajectory_values import contract_counts
@@ -185,8 +186,15 @@ def trajectory_model(
     n_expert = expert_ids.size
     with pm.Model(coords=coords) as model:
         tensors = world_data(mdp)
-        ce = pm.Data("expert_counts", expert_counts, dims=("expert", "state", "action"))
-        cg = pm.Data("generated_counts", generated_counts, dims=("generated", "state", "action"))
+        ce = checked_data(
+            "expert_counts", expert_counts, dims=("expert", "state", "action"), kind=PairData
+        )
+        cg = checked_data(
+            "generated_counts",
+            generated_counts,
+            dims=("generated", "state", "action"),
+            kind=PairData,
+        )
         w = weight_prior("w", prior, scale=prior_scale, n_features=mdp.n_features)
         b = rationality(beta)
         Q = optimal_q(w, tensors, cache=cache)

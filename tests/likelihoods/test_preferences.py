@@ -288,3 +288,23 @@ def test_map_starts_off_the_origin_in_the_unit_gauge():
     result = pm_birl.fit(model, method="map", random_seed=1)  # so it starts jittered
     w_map = result.idata["posterior"]["w"].values[0, 0]
     np.testing.assert_allclose(w_map, [2**-0.5, -(2**-0.5)], atol=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("worse", "better"),
+    [(np.nan, 0.0), (0.0, np.inf), (-1e308, 1e308)],
+)
+def test_counts_set_raw_are_checked_in_the_graph(worse, better):
+    """A bad count put in past ``pm.set_data`` (``set_value``; nutpie's ``with_data`` unmasks
+    NaN) raises in the logp instead of returning NaN. +-1e308 are finite, but their
+    difference overflows."""
+    world, prefs = small()
+    model = preference_model(world, prefs)
+    f = model.compile_logp()
+    point = model.initial_point()
+    for name, value in (("phi_worse", worse), ("phi_better", better)):
+        bad = model[name].get_value().copy()
+        bad[1, 2] = value
+        model[name].set_value(bad)
+    with pytest.raises(DemonstrationError, match="phi_worse, phi_better: every feature count"):
+        f(point)
