@@ -69,7 +69,7 @@ def _unchanged(model, before):
          "discount"),
         (dict(demonstrations=(1, 2)), DemonstrationError, "must be pm_birl.Demonstrations"),
         (dict(demonstrations=pm_birl.Demonstrations([99], [0])), DemonstrationError, "99"),
-        (dict(), ParameterError, "neither"),
+        (dict(), ParameterError, "got none"),
     ],
 )  # fmt: skip
 def test_each_bad_input_is_named_and_nothing_changes(worlds, kwargs, error, match):
@@ -109,6 +109,84 @@ def test_compiled_model_swap_and_shape_it_cannot_take(worlds):
         pm_birl.swap_data(compiled, world=b)
 
 
+# --- preferences ---------------------------------------------------------------------------
+
+
+def _preferences(world, seed, n_trajectories, pairs=None):
+    w = np.linspace(1.0, -1.0, world.n_features)
+    trajs = pm_birl.rollouts(
+        world, w, n_trajectories=n_trajectories, horizon=6, beta=[None, 0.5], rng=seed
+    )
+    if pairs is not None:
+        return pm_birl.Preferences(world, trajs, pairs)
+    return pm_birl.rank_by_return(trajs, w, world)
+
+
+@pytest.fixture(scope="module")
+def preference_worlds():
+    a = pm_birl.GridWorld(size=4, n_features=2, seed=0)
+    b = pm_birl.GridWorld(size=5, n_features=2, seed=1)
+    return a, _preferences(a, 0, 6), b, _preferences(b, 1, 8)
+
+
+def test_preferences_round_trip_equals_a_fresh_model(preference_worlds):
+    a, pa, b, pb = preference_worlds
+    model = pm_birl.preference_model(a, pa)
+    assert pm_birl.swap_data(model, preferences=pb) is model
+    assert pa.n_pairs != pb.n_pairs  # the number of pairs really changes
+    fresh = pm_birl.preference_model(b, pb)
+    assert model.compile_logp()({"w": W}) == pytest.approx(
+        fresh.compile_logp()({"w": W}), abs=1e-12
+    )
+    assert len(model.coords["pair"]) == pb.n_pairs
+    assert model["preferred"].get_value().tolist() == [1] * pb.n_pairs
+
+
+def test_preferences_into_a_compiled_model(preference_worlds):
+    nutpie = pytest.importorskip("nutpie")
+    a, pa, b, pb = preference_worlds
+    compiled = nutpie.compile_pymc_model(pm_birl.preference_model(a, pa))
+    same_shape = _preferences(a, 7, 6, pairs=pa.pairs)  # other trajectories, same shapes
+    assert not np.array_equal(same_shape.phi_better, pa.phi_better)
+    swapped = pm_birl.swap_data(compiled, preferences=same_shape)
+    assert swapped is not compiled
+    trace = nutpie.sample(swapped, draws=30, tune=30, chains=1, progress_bar=False, seed=1)
+    assert np.isfinite(trace.posterior["w"].values).all()
+    with pytest.raises(DemonstrationError, match=f"takes only {pa.n_pairs} pairs"):
+        pm_birl.swap_data(compiled, preferences=pb)
+
+
+@pytest.mark.parametrize(
+    ("build", "preferences", "match"),
+    [
+        ("preference", (1, 2), "must be pm_birl.Preferences"),
+        ("preference", "three_features", "have 3 features; the model's weights `w` have 2"),
+        ("boltzmann", "same", "this model has no preference data"),
+    ],
+)
+def test_bad_preferences_are_named_and_nothing_changes(preference_worlds, build, preferences,
+                                                       match):  # fmt: skip
+    a, pa, _, _ = preference_worlds
+    if build == "preference":
+        model = pm_birl.preference_model(a, pa)
+    else:
+        model = pm_birl.boltzmann_model(a, pm_birl.demonstrate(a, [1.0, -1.0], rng=0))
+    if preferences == "three_features":
+        preferences = _preferences(pm_birl.GridWorld(size=4, n_features=3, seed=0), 0, 6)
+    elif preferences == "same":
+        preferences = pa
+    before = {v.name: v.get_value().copy() for v in model.data_vars}
+    with pytest.raises(DemonstrationError, match=match):
+        pm_birl.swap_data(model, preferences=preferences)
+    assert _unchanged(model, before)
+
+
+def test_world_into_a_preference_model_is_refused(preference_worlds):
+    a, pa, b, _ = preference_worlds
+    with pytest.raises(WorldError, match="has no world data"):
+        pm_birl.swap_data(pm_birl.preference_model(a, pa), world=b)
+
+
 # --- the issue's reproducers, each in a fresh interpreter ----------------------------------
 
 _SETUP = """
@@ -139,6 +217,10 @@ _REPRODUCERS = {
                  "print(logp_after('transition_probs', bad))", r"transition_probs\[0\]"),
     "inf_feature": ("bad = mdp.features.copy(); bad[1, 0, 0] = np.inf\n"
                     "print(logp_after('features', bad))", r"features\[1, 0, 0\]"),
+    "nan_feature": ("bad = mdp.features.copy(); bad[1, 0, 0] = np.nan\n"
+                    "print(logp_after('features', bad))", r"features\[1, 0, 0\] is NaN"),
+    "nan_prob": ("bad = mdp.probs.copy(); bad[2] = np.nan\n"
+                 "print(logp_after('transition_probs', bad))", r"transition_probs\[2\] is NaN"),
     "demo_state": ("bad = demos.states.copy(); bad[0] = 19\n"
                    "print(logp_after('demo_state', bad))", "demo_state"),
     "demo_action": ("bad = demos.actions.copy(); bad[0] = 7\n"
@@ -178,8 +260,11 @@ def test_reproducer_ends_in_a_named_error(case):
 def test_raw_with_data_out_of_range_does_not_crash():
     """Raw ``with_data`` of a bad ``demo_state``: nutpie stops with an error, no heap damage.
 
-    nutpie turns the graph's exception into a failed logp (its C wrapper keeps no message),
-    so the sampler reports failed initialisation; ``swap_data`` is the way that names it.
+    nutpie's compiled logp catches the graph's exception and returns only an error code, so
+    the sampler reports failed initialisation, and neither its message nor its chain names
+    the array; ``swap_data`` is the way that names it. docs/conventions.md and the
+    ``swap_data`` docstring say so: if nutpie ever passes the message on (the check on
+    ``hidden`` below fails), update them.
     """
     body = (
         "import nutpie\n"
@@ -189,8 +274,13 @@ def test_raw_with_data_out_of_range_does_not_crash():
         "    nutpie.sample(c.with_data(demo_state=bad), draws=20, tune=20, chains=1,"
         " progress_bar=False, seed=1)\n"
         "except RuntimeError as exc:\n"
+        "    text = str(exc) + repr(exc.__cause__) + repr(exc.__context__)\n"
+        "    hidden = 'demo_state' not in text and exc.__cause__ is None\n"
+        "    print('hidden' if hidden else 'named', flush=True)\n"
         "    raise pm_birl.DemonstrationError(f'sampler error: {exc}') from None\n"
     )
     proc = _run(body)
     assert proc.returncode == 0, (proc.returncode, proc.stdout[-2000:], proc.stderr[-2000:])
-    assert "sampler error" in proc.stdout
+    assert "sampler error: All initialization points failed" in proc.stdout
+    assert "Logp function returned error" in proc.stdout
+    assert "hidden" in proc.stdout.split()
