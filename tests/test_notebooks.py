@@ -26,6 +26,8 @@ SMALL_SIZES = {
     "PM_BIRL_NB_SEEDS": "1",  # 02: seeds per behaviour
     "PM_BIRL_NB_MAX_VERTICES": "60",  # 02: controller-graph size
     "PM_BIRL_NB_ITERATIONS": "2",  # 02: rounds of the trajectory fit
+    "PM_BIRL_NB_STUDY_REPLICATES": "1",  # 04: replicates of the survey-small study
+    "PM_BIRL_NB_WORKERS": "1",  # 04: one worker: each shape compiles once
 }
 
 #: Marker in front of the JSON line printed by the appended check cell.
@@ -94,6 +96,48 @@ assert (scores["nEVD"] < 0.05).all(), scores["nEVD"]
 assert all(r.mean < 0.05 for r in loss.values()), {_m: r.mean for _m, r in loss.items()}
 assert (scores["centred cosine"] > 0.8).all(), scores["centred cosine"]
 _result["nevd"] = {k: float(v) for k, v in scores["nEVD"].items()}
+""",
+    "04_survey_study.ipynb": """
+import matplotlib.figure as _mf
+import xarray as _xr
+# the card's grid: 3 methods x 2 feature counts x 2 coverages x the replicates
+_n = 3 * 2 * 2 * REPLICATES
+assert study.n_tasks == len(tasks) == len(result.records) == len(table) == _n, len(table)
+assert result.n_failed == 0 and result.n_missing == 0, result
+assert (table["status"] == "ok").all() and set(table["method"]) == {"birl", "brex", "avril"}
+assert isinstance(ds, _xr.Dataset)
+assert ds["status"].dims == ("method", "n_features", "coverage", "replicate")
+# iterations: the MCMC methods' draws, AVRIL's 3000 Adam steps (its default n_steps)
+_steps = table.groupby("method")["n_iterations"].agg(["min", "max"]).to_dict("index")
+assert _steps == {"birl": {"min": DRAWS, "max": DRAWS}, "brex": {"min": DRAWS, "max": DRAWS},
+                  "avril": {"min": 3000, "max": 3000}}, _steps
+assert dict(ds.sizes) == {"method": 3, "n_features": 2, "coverage": 2, "replicate": REPLICATES,
+                          "feature": 4, "state": SIZE * SIZE,
+                          "iteration": max(DRAWS, 3000)}, dict(ds.sizes)
+assert ds["distance"].dims[-1] == "iteration" and ds.attrs["n_tasks"] == _n
+# every shape compiled (the run starts from an empty directory), at most once per worker
+assert result.workers == WORKERS == 1
+assert len(shapes) == 6  # (birl, brex, avril) x (2, 4 features)
+assert len(shapes) <= result.compilations <= len(shapes) * result.workers, result.compilations
+# every figure, with its panels: 2 x 2 (features x coverage); 4 rows of truth + 3 methods,
+# each row with its colorbar; one panel per feature count
+for _fig, _axes in ((fig_distance, 4), (fig_heatmaps, 4 * (1 + 3) + 4), (fig_nevd, 2)):
+    assert isinstance(_fig, _mf.Figure) and len(_fig.axes) == _axes, (_fig, len(_fig.axes))
+# every panel of figure 1 has a median line per method, as long as the method's run
+for _ax in fig_distance.axes:
+    _lengths = sorted(len(_l.get_xdata()) for _l in _ax.get_lines())
+    assert _lengths == sorted([DRAWS, DRAWS, 3000]), (_ax.get_title(), _lengths)
+assert len(times) == len(summary) == 12
+assert (times["tasks"] == REPLICATES).all() and (times["failed"] == 0).all()
+assert (summary["runs"] == REPLICATES).all() and (summary["skipped"] == 0).all()
+assert times["r_hat_fraction"].isna().groupby(level="method").all().to_dict() == {
+    "birl": False, "brex": False, "avril": True}
+assert list(per_method.index) == ["birl", "brex", "avril"]
+assert "tasks finished" in lines[0] and len(lines) >= 5
+assert len(r_hat) == 8 * REPLICATES and np.isfinite(r_hat).all()
+_result.update(n_tasks=len(table), compilations=result.compilations,
+               wall_seconds=wall_seconds, r_hat_high_fraction=high_fraction,
+               nevd_median={m: float(v) for m, v in per_method["nevd_median"].items()})
 """,
 }
 
@@ -167,3 +211,7 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
         assert result["n_runs"] == 4  # polite, sociable, rude, merge at one seed
     if path.name == "03_method_comparison.ipynb":
         assert len(result["nevd"]) == 5
+    if path.name == "04_survey_study.ipynb":
+        assert result["n_tasks"] == 12  # the card's 12 configurations, one replicate
+        assert result["compilations"] == 6  # six shapes, each compiled once on one worker
+        assert set(result["nevd_median"]) == {"birl", "brex", "avril"}
