@@ -5,16 +5,25 @@ Run from the repository root::
     python benchmarks/bench_checks.py            # about a minute on 2 cores
     python benchmarks/bench_checks.py --sample   # plus the standard nutpie fit (4 chains)
 
-Two kinds of check:
+Three kinds of check:
 
 1. in the graph, the Boltzmann likelihood's ``CheckAndRaise`` on the pairs
    (``demo_state`` in ``[0, S)``, ``demo_action`` in ``[0, A)``, available, not terminal):
    ``O(D)`` every evaluation. Measured as one cached logp+gradient with the checks and with
-   them removed (PyTensor's ``local_remove_all_assert`` rewrite);
+   them rewired out of the graph;
 2. in the Op's kernel, ``planning.checks.check_world`` (indptr, indices, probs, row sums,
-   features): ``O(S A K + nnz)``, run only when the world is not in the cache (a hit
-   needs the arrays equal to an entry's, and only checked worlds are stored), so a
-   cached logp+gradient never runs it; measured alone and against one uncached solve.
+   states without an action, features finite and at most ``MAX_MAGNITUDE``):
+   ``O(S A K + nnz)``, run only when the world is not in the cache (a hit needs the arrays
+   equal to an entry's, and only checked worlds are stored), so a cached logp+gradient
+   never runs it; measured alone and against one uncached solve;
+3. in the graph, the preference likelihood's ``CheckAndRaise`` that ``phi_better -
+   phi_worse`` is finite: ``O(P K)`` every evaluation, as the likelihood itself (no
+   planner). Measured as one logp+gradient of a preference model on the same world with
+   and without it.
+
+The ``pm.Data`` of the models refuse masked (NaN) and uncastable values in ``set_value``
+(``likelihoods/containers.py``): Python code at ``pm.set_data``, nothing in the graph, so
+nothing to measure here.
 
 Times are the minimum over blocks (the machine is shared; the load average is printed).
 """
@@ -31,6 +40,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_planner import (  # noqa: E402
+    DEMO_RNG,
     POINT_SEED,
     WALK_SD,
     bench_nutpie,
@@ -124,12 +134,22 @@ def bench_kernel_check(world, *, n: int) -> dict:
     return {"check_world_s": best, "uncached_solve_s": solve}
 
 
+def preference_task(world, w_true):
+    """A preference model on the standard world: 20 rollouts, pairs ranked by return."""
+    import pm_birl
+
+    trajs = pm_birl.rollouts(
+        world, w_true, n_trajectories=20, horizon=16, beta=[None, 1.0, 0.2], rng=DEMO_RNG
+    )
+    return pm_birl.preference_model(world, pm_birl.rank_by_return(trajs, w_true, world))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sample", action="store_true", help="also time the standard fit")
     args = parser.parse_args(argv)
     print(f"load average at start: {os.getloadavg()}")
-    world, _, demos, model = standard_task()
+    world, w_true, demos, model = standard_task()
     print(f"standard task: S={world.mdp.n_states} A={world.mdp.n_actions} "
           f"K={world.n_features} nnz={world.mdp.nnz} D={len(demos)}")  # fmt: skip
     g = bench_graph_checks(model, world.n_features, reps=7, n=1000)
@@ -145,9 +165,19 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  check_world {fmt_time(k['check_world_s'])}, one uncached solve "
           f"{fmt_time(k['uncached_solve_s'])} "
           f"({100 * k['check_world_s'] / k['uncached_solve_s']:.1f}% of it)")  # fmt: skip
+    pref = preference_task(world, w_true)
+    p = bench_graph_checks(pref, world.n_features, reps=7, n=2000)
+    n_pairs = pref["phi_worse"].get_value().shape[0]
+    print(f"\n3. preference model logp+gradient (numba, P={n_pairs} pairs), min over blocks")
+    for name in ("same_point", "random_walk"):
+        a, b = p["with checks"][name], p["without"][name]
+        print(f"  {name:12s} with check  {fmt_time(a):>9s}  without {fmt_time(b):>9s}  "
+              f"cost {fmt_time(a - b):>9s} ({100 * (a - b) / b:+.1f}%)")  # fmt: skip
+    print(f"  CheckAndRaise nodes: with {p['with checks']['asserts']}, "
+          f"without {p['without']['asserts']}")  # fmt: skip
     if args.sample:
         r = bench_nutpie(model, repeats=3)
-        print(f"\n3. standard fit (nutpie, 4 chains on 2 cores): sampling wall min "
+        print(f"\n4. standard fit (nutpie, 4 chains on 2 cores): sampling wall min "
               f"{r['sample_wall_min_s']:.2f} s, "
               f"median {r['sample_wall_median_s']:.2f} s")  # fmt: skip
     print(f"\nload average at end: {os.getloadavg()}")
