@@ -104,15 +104,25 @@ def thread_cache() -> CompileCache:
 
 # --- distances -----------------------------------------------------------------------
 def distance(w_true: np.ndarray, w_est: np.ndarray) -> np.ndarray:
-    """Euclidean distance between the centred weights, ``|c(w_est) - c(w_true)|_2`` with
-    ``c(w) = w - mean(w)`` (a constant added to every weight changes no policy).
+    """Distance between the directions of the centred weights, in ``[0, 2]``.
+
+    ``|u(w_est) - u(w_true)|_2`` with ``u(w) = c(w) / |c(w)|`` and ``c(w) = w - mean(w)``:
+    a constant added to every weight changes no policy, and the scale of ``w`` is
+    confounded with the rationality (an optimal expert pushes the Boltzmann posterior's
+    scale to the prior's edge, AVRIL's stays near 0), so only the direction is compared.
+    0 is the true reward's direction, ``sqrt(2)`` an orthogonal one, 2 the opposite; an
+    estimate with ``c(w) = 0`` (every policy optimal) is at ``sqrt(2)``.
 
     ``w_est`` has shape ``(..., K)``; the result has shape ``(...)``.
     """
     w_est = np.asarray(w_est, dtype=np.float64)
     c_true = w_true - w_true.mean()
+    u_true = c_true / np.linalg.norm(c_true)
     c_est = w_est - w_est.mean(axis=-1, keepdims=True)
-    return np.linalg.norm(c_est - c_true, axis=-1)
+    norm = np.linalg.norm(c_est, axis=-1, keepdims=True)
+    u_est = np.divide(c_est, norm, out=np.zeros_like(c_est), where=norm > 0)
+    out = np.linalg.norm(u_est - u_true, axis=-1)
+    return np.where(norm[..., 0] > 0, out, np.sqrt(2.0))
 
 
 def _running_mean(draws: np.ndarray) -> np.ndarray:
