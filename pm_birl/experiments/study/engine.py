@@ -13,6 +13,12 @@ Tasks of one shape go to the same worker where possible (dask's ``workers=`` hin
 ``allow_other_workers=True`` so that no worker idles): a study of three shapes on two
 workers compiles each shape on about one worker rather than on every worker.
 
+A task whose fit raises is recorded by the worker as failed, with its error; a task that
+raises where it runs (a worker killed under it: dask's ``KilledWorker``) is recorded so by
+the driver; either way the other tasks go on, and a rerun counts it as done unless
+``retry_failed``. A run's records are kept as their files hold them (NaN as None), so a
+result is the same whether its tasks ran now or were read back.
+
 A task's result depends only on its settings and seeds, never on the worker, the order or
 the other tasks (see :mod:`~pm_birl.experiments.study.tasks` and
 :mod:`~pm_birl.experiments.study.worker`): the same card gives the same results on 1 or 2
@@ -34,7 +40,7 @@ from pm_birl._validation import check_int
 from pm_birl.errors import ParameterError
 from pm_birl.experiments.study.card import Study, load_study
 from pm_birl.experiments.study.results import StudyResult, collect
-from pm_birl.experiments.study.store import StudyStore
+from pm_birl.experiments.study.store import StudyStore, as_stored, write_atomic
 from pm_birl.experiments.study.tasks import Task, expand
 
 __all__ = ["default_workers", "run_study"]
@@ -80,15 +86,18 @@ def _client(client, workers: int):
         return
     from distributed import Client, LocalCluster
 
+    # dashboard_address=":0": the scheduler's HTTP server (always started) takes a free
+    # port, rather than warning that 8787 is taken when another cluster runs
     cluster = LocalCluster(
         n_workers=workers,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",
         silence_logs=logging.ERROR,
     )
     try:
         with Client(cluster) as own:
+            logger.info("local cluster of %d workers, dashboard %s", workers, own.dashboard_link)
             yield own
     finally:
         cluster.close()
@@ -175,7 +184,8 @@ def run_study(
             addresses = sorted(cl.scheduler_info()["workers"])
             n_workers = len(addresses)
             futures = _submit(cl, todo, addresses)
-            _gather(futures, done, store, len(tasks), progressbar)
+            keys = {_key(t): t for t in todo}
+            _gather(futures, keys, done, store, len(tasks), progressbar)
             del futures
     seconds = time.perf_counter() - start
     result = StudyResult(
@@ -183,10 +193,15 @@ def run_study(
     )
     if store is not None:
         run = {"seconds": seconds, "workers": n_workers, "ran": len(todo)}
-        (Path(store.out) / "run.json").write_text(json.dumps(run))
+        write_atomic(Path(store.out) / "run.json", json.dumps(run))
         result.save()
     logger.info("%r", result)
     return result
+
+
+def _key(task: Task) -> str:
+    """The dask key of a task (its content hash: the same task is the same key)."""
+    return f"pm-birl-task-{task.id}"
 
 
 def _submit(client, todo: list[Task], addresses: list[str]) -> list:
@@ -203,7 +218,7 @@ def _submit(client, todo: list[Task], addresses: list[str]) -> list:
                 client.submit(
                     _task_runner,
                     task,
-                    key=f"pm-birl-task-{task.id}",
+                    key=_key(task),
                     pure=False,
                     workers=[target] if target else None,
                     allow_other_workers=True,
@@ -212,12 +227,38 @@ def _submit(client, todo: list[Task], addresses: list[str]) -> list:
     return futures
 
 
-def _gather(futures: list, done: dict, store: StudyStore | None, total: int, bar: bool) -> None:
+def _gather(
+    futures: list, tasks: dict, done: dict, store: StudyStore | None, total: int, bar: bool
+) -> None:
+    """Write each result as it arrives; ``tasks`` maps each future's key to its task.
+
+    A task that raised where it ran (outside :func:`run_task`'s own recording, e.g. a
+    worker killed while running it: dask's ``KilledWorker``) is recorded as failed with
+    the error; a cancelled future or a lost connection to the cluster stops the run
+    (the finished tasks are written, the rest run on the next call).
+    """
+    from concurrent.futures import CancelledError
+
     from distributed import as_completed
 
     with _progress(bar, total, len(done)) as progress:
         for future in as_completed(futures):
-            record = future.result()
+            try:
+                record = future.result()
+            except (CancelledError, OSError):
+                raise
+            except Exception as exc:  # recorded: the other tasks go on
+                task = tasks[future.key]
+                logger.warning("task %s %s failed on its worker: %s: %s", task.id,
+                               task.coords, type(exc).__name__, exc)  # fmt: skip
+                record = {
+                    "id": task.id,
+                    "coords": task.coords,
+                    "worker": "",
+                    "status": "failed",
+                    "error": f"{type(exc).__name__}: {exc}",
+                }
+            record = as_stored(record)  # as a rerun reads it back from the file
             done[record["id"]] = record
             if store is not None:
                 store.write(record)

@@ -31,7 +31,7 @@ from pm_birl.errors import ParameterError
 from pm_birl.experiments.study.card import Study
 from pm_birl.experiments.study.tasks import Task
 
-__all__ = ["StudyStore", "write_atomic"]
+__all__ = ["StudyStore", "as_stored", "write_atomic"]
 
 logger = logging.getLogger(__name__)
 
@@ -123,7 +123,7 @@ class StudyStore:
         write_atomic(path, text)
 
     def write(self, record: dict[str, Any]) -> None:
-        """Write one finished task's record, atomically."""
+        """Write one finished task's record, atomically (as :func:`as_stored` gives it)."""
         self._write(self.tasks_dir / f"{record['id']}.json", json.dumps(_jsonable(record)))
 
     def records(self) -> dict[str, dict[str, Any]]:
@@ -154,6 +154,13 @@ class StudyStore:
                 continue
             out[path.stem] = record
         return out
+
+
+def as_stored(record: dict[str, Any]) -> dict[str, Any]:
+    """``record`` as a task file holds it, and as :meth:`StudyStore.records` reads it back:
+    NaN and infinities as None, tuples as lists. A run keeps its new records so, so that
+    its results are the same whether they were run now or read from ``tasks/``."""
+    return json.loads(json.dumps(_jsonable(record)))
 
 
 def write_atomic(path: Path, text: str) -> None:
