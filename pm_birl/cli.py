@@ -194,7 +194,12 @@ def _run_study(args: argparse.Namespace) -> int:
     if args.scheduler is not None:
         from distributed import Client
 
-        client = Client(args.scheduler)
+        try:
+            client = Client(args.scheduler)
+        except OSError as exc:  # refused, timed out
+            raise OSError(
+                f"--scheduler {args.scheduler}: cannot connect to a dask scheduler there ({exc})"
+            ) from None
     try:
         result = run_study(
             study,

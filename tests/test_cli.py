@@ -1,4 +1,5 @@
-"""The pm-birl command line: fit a tiny card, a short demo, and one-line errors with status 2."""
+"""The pm-birl command line: fit a tiny card, a short demo, a tiny study, and one-line errors
+with status 2."""
 
 import json
 
@@ -170,3 +171,64 @@ def test_bad_navigation_card_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("pm-birl: error: ") and "behaviour.name" in err and "shy" in err
     assert len(err.splitlines()) == 1
+
+
+STUDY_CARD = """
+[study]
+name = "cli-tiny"
+replicates = 2
+
+[settings]
+size = 3
+n_features = 2
+
+[axes]
+method = ["avril"]
+coverage = [1.0]
+"""
+
+
+def test_study_card(tmp_path, capsys):
+    card = tmp_path / "study.toml"
+    card.write_text(STUDY_CARD)
+    out = tmp_path / "out"
+    argv = ["study", str(card), "--out", str(out), "--workers", "1", "--no-progress"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "'cli-tiny', 2 tasks" in printed and "2 ok, 0 failed, 0 missing" in printed
+    assert f"wrote {out / 'results.nc'}" in printed
+    for name in ("study.toml", "manifest.json", "run.json", "results.nc", "results.csv"):
+        assert (out / name).is_file(), name
+    records = [json.loads(p.read_text()) for p in (out / "tasks").glob("*.json")]
+    assert len(records) == 2 and {r["status"] for r in records} == {"ok"}
+    assert json.loads((out / "run.json").read_text())["workers"] == 1
+    # the same command again resumes: nothing left to run
+    assert main(argv) == 0
+    assert json.loads((out / "run.json").read_text())["ran"] == 0
+
+
+def test_bad_study_card_returns_2(tmp_path, capsys):
+    card = tmp_path / "study.toml"
+    card.write_text(STUDY_CARD.replace('method = ["avril"]', 'method = ["avril", "brx"]'))
+    assert main(["study", str(card), "--out", str(tmp_path / "out")]) == 2
+    line = _one_line_error(capsys, '`axes.method[1]` = "brx" is not a method')
+    assert line.startswith(f"pm-birl: error: {card}: ")
+    assert not (tmp_path / "out").exists()  # refused before anything was written
+
+
+def test_study_workers_with_scheduler_returns_2(tmp_path, capsys):
+    card = tmp_path / "study.toml"
+    card.write_text(STUDY_CARD)
+    argv = ["study", str(card), "--scheduler", "tcp://127.0.0.1:1", "--workers", "2"]
+    assert main(argv) == 2
+    _one_line_error(capsys, "--workers 2 sizes a local cluster")
+
+
+def test_study_unreachable_scheduler_returns_2(tmp_path, capsys):
+    dask = pytest.importorskip("dask")
+    card = tmp_path / "study.toml"
+    card.write_text(STUDY_CARD)
+    argv = ["study", str(card), "--out", str(tmp_path / "out"), "--scheduler", "tcp://127.0.0.1:1"]
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        assert main(argv) == 2
+    _one_line_error(capsys, "--scheduler tcp://127.0.0.1:1: cannot connect to a dask scheduler")
