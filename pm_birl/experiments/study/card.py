@@ -45,6 +45,7 @@ from os import PathLike
 from pathlib import Path
 from typing import Annotated, Any, ClassVar
 
+import numpy as np
 import tomli_w
 from pydantic import Strict, model_validator
 
@@ -239,7 +240,17 @@ METHOD_PRESETS: dict[str, dict[str, Any]] = {
 AXES = ("method",) + tuple(name for name in TaskSettings.model_fields if name != "cores")
 
 
+def _plain(value):
+    """NumPy arrays and scalars as the Python lists and numbers they hold."""
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
 def _as_tuple(name: str, values) -> tuple:
+    values = _plain(values)  # e.g. coverage = np.linspace(0.25, 1.0, 4)
     if isinstance(values, str | bytes) or not isinstance(values, list | tuple):
         raise ParameterError(
             f"`axes.{name}` must be a non-empty list of values, got {shown(values)}"
@@ -249,6 +260,12 @@ def _as_tuple(name: str, values) -> tuple:
     out = tuple(tuple(v) if isinstance(v, list) else v for v in values)
     seen = set()
     for i, v in enumerate(out):
+        if v is None:
+            raise ParameterError(
+                f"`axes.{name}[{i}]` = None: an axis value cannot be None (a study card, "
+                f"which has no null, could not hold it); leave `{name}` out of the axes for "
+                "its default"
+            )
         key = repr(v)
         if key in seen:
             raise ParameterError(f"`axes.{name}[{i}]` = {shown(v)} repeats an earlier value")
@@ -321,8 +338,20 @@ class Study(Config):
             data["axes"] = tuple((str(k), _as_tuple(str(k), v)) for k, v in axes.items())
         fixed = data.get("fixed")
         if isinstance(fixed, Mapping):
+            names = (
+                set(fixed) | {n for n, _ in data["axes"]} if isinstance(axes, Mapping) else set()
+            )
+
+            def implied(k) -> bool:  # None as a card says it: by leaving the key out
+                field = TaskSettings.model_fields.get(str(k))
+                return (field is not None and field.default is None) or (
+                    k == "coverage" and "n_trajectories" in names
+                )
+
             data["fixed"] = tuple(
-                (str(k), tuple(v) if isinstance(v, list) else v) for k, v in fixed.items()
+                (str(k), tuple(v) if isinstance(v, list) else v)
+                for k, v in ((k, _plain(v)) for k, v in fixed.items())
+                if not (v is None and implied(k))
             )
         methods = data.get("methods")
         if isinstance(methods, Mapping):

@@ -8,6 +8,7 @@ fixture fails a test that compiles).
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pm_birl.errors import CardError, ParameterError
@@ -53,6 +54,14 @@ BAD_STUDIES = {
     "bad rollout betas": (
         {"axes": {"method": ["brex"], "rollout_betas": [[1.0], [0.5, -1.0]]}},
         "`axes.rollout_betas[1]` = [0.5, -1.0]",
+    ),
+    "None as an axis value": (
+        {"axes": {"method": ["birl"], "expert_beta": [None, 2.0]}},
+        "`axes.expert_beta[0]` = None: an axis value cannot be None",
+    ),
+    "fixed coverage None without n_trajectories": (
+        {"fixed": {"coverage": None}, "axes": {"method": ["birl"]}},
+        "`coverage` (got None) or `n_trajectories` (got None)",
     ),
     "unknown method": (
         {"axes": {"method": ["birl", "bogus"]}},
@@ -151,6 +160,27 @@ def test_good_study(no_compilation):
         "replicate": (0, 1, 2),
     }
     assert {c["method"] for c in s.configurations()} == {"birl", "avril"}
+
+
+def test_numpy_values_and_none_defaults(tmp_path):
+    """Axes from NumPy (e.g. np.linspace) are taken as Python values; a fixed None that
+    means the default is left out, as a card leaves the key out."""
+    s = Study(
+        axes={"method": ["birl"], "coverage": np.linspace(0.5, 1.0, 2), "size": np.array([3, 4])},
+        fixed={"expert_beta": None, "n_pairs": None, "slip": np.float64(0.2)},
+    )
+    assert s.coords["coverage"] == (0.5, 1.0) and s.coords["size"] == (3, 4)
+    assert all(type(v) is int for v in s.coords["size"])
+    assert s.fixed == (("slip", 0.2),)
+    by_trajectories = Study(
+        axes={"method": ["birl"], "n_trajectories": [2]},
+        fixed={"coverage": None, "design": "trajectories"},
+    )
+    assert by_trajectories.fixed == (("design", "trajectories"),)
+    for original in (s, by_trajectories):
+        path = tmp_path / "again.toml"
+        path.write_text(original.to_toml())
+        assert load_study(path) == original
 
 
 def test_n_tasks_is_the_product_of_the_axes():
