@@ -202,9 +202,11 @@ def test_study_card(tmp_path, capsys):
     records = [json.loads(p.read_text()) for p in (out / "tasks").glob("*.json")]
     assert len(records) == 2 and {r["status"] for r in records} == {"ok"}
     assert json.loads((out / "run.json").read_text())["workers"] == 1
-    # the same command again resumes: nothing left to run
-    assert main(argv) == 0
+    # the same command again resumes: nothing left to run; --figures draws the results
+    assert main([*argv, "--figures"]) == 0
     assert json.loads((out / "run.json").read_text())["ran"] == 0
+    for name in ("distance", "heatmaps", "nevd"):
+        assert (out / f"{name}.png").read_bytes()[:8] == PNG_SIGNATURE, name
 
 
 def test_bad_study_card_returns_2(tmp_path, capsys):

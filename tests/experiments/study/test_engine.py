@@ -206,6 +206,27 @@ def test_an_error_outside_the_fit_is_recorded(tmp_path, monkeypatch):
     assert {k: r for k, r in after.items() if k in ok_before} == ok_before
 
 
+def test_without_out_the_results_stay_in_memory(tmp_path, monkeypatch):
+    import pm_birl.experiments.study.worker as worker
+
+    def fake(task):
+        return {"id": task.id, "coords": task.coords, "worker": "here", "status": "ok",
+                "error": "", "compiled": False, "nevd": float("nan")}  # fmt: skip
+
+    monkeypatch.setattr(worker, "run_task", fake)
+    monkeypatch.chdir(tmp_path)
+    with distributed.Client(
+        processes=False, n_workers=1, threads_per_worker=1, dashboard_address=":0"
+    ) as client:
+        result = run_study(TINY, client, progressbar=True)
+    assert result.out is None and list(tmp_path.iterdir()) == []
+    assert [r["id"] for r in result.records] == [t.id for t in TASKS]
+    assert all(r["nevd"] is None for r in result.records)  # as a file would hold it
+    assert np.isnan(result.dataset["nevd"]).all()
+    with pytest.raises(ParameterError, match="`out` is needed"):
+        result.save()
+
+
 # --- resume ---------------------------------------------------------------------------
 def no_cluster(*args, **kwargs):
     raise AssertionError("a cluster was asked for: every task had finished")
@@ -225,9 +246,9 @@ def test_rerun_skips_finished_tasks_without_a_cluster(one, tmp_path, monkeypatch
     assert again.records == one.records
 
 
-def test_argument_errors(cluster):
+def test_argument_errors():
     with pytest.raises(ParameterError, match="`workers` = 2 sizes a local cluster"):
-        run_study(TINY, cluster[1], workers=2)
+        run_study(TINY, object(), workers=2)  # refused before the client is used
     with pytest.raises(ParameterError, match="workers"):
         run_study(TINY, workers=0)
     with pytest.raises(ParameterError, match="`progressbar` must be True or False"):
