@@ -126,10 +126,11 @@ def _preferences(preferences, values: dict, fixed_shape: bool) -> dict[str, np.n
             f"`preferences` have {new_K} features; the model's weights `w` have {K}: build a "
             "new model for another number of features"
         )
-    if fixed_shape and new_P != P:
+    if fixed_shape and new_P != P and "preferred" not in values:
+        # the number of pairs may change only with the observed `preferred` swapped too
         raise DemonstrationError(
             f"`preferences` have {new_P} pairs; this compiled model takes only {P} pairs "
-            "(the shapes of a compiled model are fixed): build and compile a new model"
+            "(it does not hold the observed `preferred`): build and compile a new model"
         )
     dtype = np.asarray(values["preferred"]).dtype if "preferred" in values else np.int64
     return {
@@ -166,8 +167,8 @@ def swap_data(
     preferences : Preferences, optional
         New pairwise preferences for a preference model (validated when they were built,
         against their own world): the same number of features ``K`` as the model's
-        weights, and for a compiled model the same number of pairs. The model's
-        ``feature`` coords (the names of ``w``) are kept.
+        weights, any number of pairs (the observed ``preferred`` is swapped with the
+        counts). The model's ``feature`` coords (the names of ``w``) are kept.
 
     Returns
     -------
@@ -184,9 +185,8 @@ def swap_data(
     DemonstrationError
         ``demonstrations`` are not :class:`~pm_birl.Demonstrations` or do not fit the world
         (the first bad pair named), or the model has no demonstration data;
-        ``preferences`` are not :class:`~pm_birl.Preferences`, have another ``K`` (or,
-        for a compiled model, another number of pairs), or the model has no preference
-        data.
+        ``preferences`` are not :class:`~pm_birl.Preferences`, have another ``K``, or
+        the model has no preference data.
     ParameterError
         ``model_or_compiled`` is neither a ``pm.Model`` nor a nutpie compiled model, or
         none of ``world``, ``demonstrations`` and ``preferences`` is given.

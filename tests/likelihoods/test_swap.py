@@ -152,8 +152,16 @@ def test_preferences_into_a_compiled_model(preference_worlds):
     assert swapped is not compiled
     trace = nutpie.sample(swapped, draws=30, tune=30, chains=1, progress_bar=False, seed=1)
     assert np.isfinite(trace.posterior["w"].values).all()
-    with pytest.raises(DemonstrationError, match=f"takes only {pa.n_pairs} pairs"):
-        pm_birl.swap_data(compiled, preferences=pb)
+    # another number of pairs (phi_worse, phi_better and the observed `preferred` swapped
+    # together): the same draws as a fresh compile of a model built on them
+    assert pb.n_pairs != pa.n_pairs
+    other = pm_birl.swap_data(compiled, preferences=pb)
+    fresh = nutpie.compile_pymc_model(pm_birl.preference_model(b, pb))
+    runs = [
+        nutpie.sample(c, draws=30, tune=30, chains=1, progress_bar=False, seed=2)
+        for c in (other, fresh)
+    ]
+    np.testing.assert_array_equal(runs[0].posterior["w"].values, runs[1].posterior["w"].values)
 
 
 @pytest.mark.parametrize(
