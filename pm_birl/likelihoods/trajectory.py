@@ -22,9 +22,11 @@ from __future__ import annotations
 import numpy as np
 import pymc as pm
 import pytensor.tensor as pt
+from pytensor.raise_op import CheckAndRaise
 
 from pm_birl._validation import check_positive
 from pm_birl.data.demonstrations import Demonstrations, check_trajectories
+from pm_birl.errors import DemonstrationError
 from pm_birl.likelihoods.boltzmann import (
     _boltzmann_dist,
     _boltzmann_logp,
@@ -102,6 +104,23 @@ def trajectory_log_likelihood(world, w, expert, generated, *, beta: float) -> np
     ce, _ = trajectory_counts(mdp, check_trajectories(mdp, expert, name="expert"))
     cg = _check_generated(mdp, generated)
     return _log_likelihood_at(mdp, plan_optimal_q(mdp, w), ce, cg, beta)
+
+
+def checked_counts(counts, name: str):
+    """``counts`` behind an in-graph check that every entry is finite and ``>= 0``.
+
+    A check that travels with the data (as the Boltzmann likelihood's
+    :func:`~pm_birl.likelihoods.boltzmann.checked_states`): whatever put the counts in
+    (``set_value``, nutpie's ``with_data``), a NaN, infinite or negative count raises
+    :class:`~pm_birl.errors.DemonstrationError` naming the array in every evaluation
+    instead of a NaN logp. It costs ``O(n S A)``, the order of the contraction it guards.
+    """
+    check = CheckAndRaise(
+        DemonstrationError,
+        f"{name}: every visit count must be finite and >= 0 (pm_birl.swap_data and "
+        "set_generated validate new trajectories)",
+    )
+    return check(counts, pt.all(pt.isfinite(counts) & (counts >= 0)))
 
 
 def _log_likelihood_at(mdp, Q, expert_counts, generated_counts, beta: float) -> np.ndarray:
@@ -195,6 +214,7 @@ def trajectory_model(
             dims=("generated", "state", "action"),
             kind=PairData,
         )
+        ce, cg = checked_counts(ce, "expert_counts"), checked_counts(cg, "generated_counts")
         w = weight_prior("w", prior, scale=prior_scale, n_features=mdp.n_features)
         b = rationality(beta)
         Q = optimal_q(w, tensors, cache=cache)

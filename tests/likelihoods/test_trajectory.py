@@ -290,3 +290,22 @@ def test_empty_and_wrong_type_sets_and_bad_beta():
     model = pm_birl.boltzmann_model(world, good, beta=1.0)
     with pytest.raises(ParameterError, match="has the 'boltzmann' likelihood"):
         set_generated(model, good)
+
+
+@pytest.mark.parametrize("name", ["expert_counts", "generated_counts"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -1.0])
+def test_a_bad_count_past_set_data_is_named_not_a_nan_logp(name, bad):
+    """A count put in past the builder (``set_value``, as nutpie's ``with_data`` does) meets
+    the in-graph check: a named error in every evaluation, never a NaN logp."""
+    world = grid()
+    expert = pm_birl.demonstrate(world, [1.0, -1.0, 0.5], n_trajectories=3, horizon=4, rng=0)
+    generated = pm_birl.demonstrate(world, [0.0, 0.0, 1.0], n_trajectories=2, horizon=4, rng=1)
+    model = trajectory_model(world, expert, generated)
+    logp = model.compile_logp()
+    point = {"w": np.array([0.3, -0.2, 0.1])}
+    assert np.isfinite(logp(point))
+    counts = model[name].get_value().copy()
+    counts[0, 0, 0] = bad
+    model[name].set_value(counts)
+    with pytest.raises(DemonstrationError, match=f"{name}: every visit count must be finite"):
+        logp(point)
