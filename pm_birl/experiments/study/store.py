@@ -157,15 +157,36 @@ class StudyStore:
 
 
 def as_stored(record: dict[str, Any]) -> dict[str, Any]:
-    """``record`` as a task file holds it, and as :meth:`StudyStore.records` reads it back:
-    NaN and infinities as None, tuples as lists. A run keeps its new records so, so that
-    its results are the same whether they were run now or read from ``tasks/``."""
+    """A task record as its file holds it and :meth:`StudyStore.records` reads it back.
+
+    A run keeps its new records so, so that its results are the same whether the tasks
+    ran now or were read from ``tasks/``.
+
+    Parameters
+    ----------
+    record : dict
+        A JSON-ready record (:func:`~pm_birl.experiments.study.worker.run_task`).
+
+    Returns
+    -------
+    dict
+        A copy with NaN and infinities as None and tuples as lists.
+    """
     return json.loads(json.dumps(_jsonable(record)))
 
 
 def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that ``path`` is either its old self or complete: a
-    temporary file ``.NAME.PID.tmp`` beside it, flushed and fsynced, then renamed over it."""
+    """Write ``text`` to ``path`` so that ``path`` is only ever its old self or complete.
+
+    The text goes to a temporary file ``.NAME.PID.tmp`` beside ``path``, is flushed and
+    fsynced, and the file is renamed over ``path`` (:func:`os.replace`, atomic on POSIX).
+
+    Parameters
+    ----------
+    path : Path
+        The file to write; its directory must exist.
+    text : str
+    """
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with tmp.open("w") as fh:
         fh.write(text)
