@@ -9,9 +9,10 @@ and swaps the data of every further task into it. The driver writes each result 
 it arrives (:class:`~pm_birl.experiments.study.store.StudyStore`), so killing the run
 loses only the tasks in flight.
 
-Tasks of one shape go to the same worker where possible (dask's ``workers=`` hint, with
-``allow_other_workers=True`` so that no worker idles): a study of three shapes on two
-workers compiles each shape on about one worker rather than on every worker.
+Tasks of one shape go to the same worker where possible (:func:`placement`: dask's
+``workers=`` hint, balanced over the workers, with work stealing off on the local cluster
+and ``allow_other_workers=True`` so that a lost worker's tasks still run elsewhere): a study
+of three shapes on two workers compiles four times rather than six.
 
 A task whose fit raises is recorded by the worker as failed, with its error; a task that
 raises where it runs (a worker killed under it: dask's ``KilledWorker``) is recorded so by
@@ -84,17 +85,21 @@ def _client(client, workers: int):
     if client is not None:
         yield client
         return
+    import dask
     from distributed import Client, LocalCluster
 
     # dashboard_address=":0": the scheduler's HTTP server (always started) takes a free
-    # port, rather than warning that 8787 is taken when another cluster runs
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",
-        silence_logs=logging.ERROR,
-    )
+    # port, rather than warning that 8787 is taken when another cluster runs. No work
+    # stealing: a stolen task compiles its shape again on the thief (a compile costs 10 to
+    # 40 fits), and the placement of _submit already balances the workers.
+    with dask.config.set({"distributed.scheduler.work-stealing": False}):
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",
+            silence_logs=logging.ERROR,
+        )
     try:
         with Client(cluster) as own:
             logger.info("local cluster of %d workers, dashboard %s", workers, own.dashboard_link)
@@ -171,11 +176,76 @@ def run_study(
         workers = check_int("workers", workers, lower=1)
     tasks = expand(study)
     store = StudyStore(out, study, tasks) if out is not None else None
+    done, seconds, n_workers = run_tasks(
+        tasks,
+        _task_runner,
+        client=client,
+        workers=workers,
+        store=store,
+        progressbar=progressbar,
+        retry_failed=retry_failed,
+        group=_shape_group,
+        name=study.name,
+    )
+    result = StudyResult(
+        study, collect(study, tasks, done), seconds, n_workers, store and store.out
+    )
+    if store is not None:
+        result.save()
+    logger.info("%r", result)
+    return result
+
+
+def run_tasks(
+    tasks: list,
+    runner,
+    *,
+    client=None,
+    workers: int | None = None,
+    store: StudyStore | None = None,
+    progressbar: bool = True,
+    retry_failed: bool = False,
+    group=None,
+    name: str = "study",
+) -> tuple[dict[str, dict[str, Any]], float, int]:
+    """Run ``runner(task)`` on dask for every task not finished in ``store``.
+
+    The engine under :func:`run_study` (and calibration): any task with a content-hash
+    ``id`` and its ``coords``, and a module-level ``runner`` that returns the task's
+    JSON-ready record (with ``id``, ``coords`` and ``status``) and records its own
+    failures. Each record is written to ``store`` the moment it arrives; a task that
+    raised on its worker (e.g. dask's ``KilledWorker``) is recorded as failed.
+
+    Parameters
+    ----------
+    tasks : list
+        The tasks, in order.
+    runner : callable
+        ``runner(task) -> dict``, importable by the workers.
+    client, workers, progressbar, retry_failed
+        As in :func:`run_study` (arguments already checked).
+    store : StudyStore, optional
+        Where finished tasks are read from and written to; None keeps them in memory.
+    group : callable, optional
+        ``group(task) -> hashable``: tasks of one group go to one worker where possible
+        (the tasks that can share a compiled model).
+    name : str
+        For the log.
+
+    Returns
+    -------
+    done : dict
+        Every finished task's record by id (those found in ``store`` included).
+    seconds : float
+        Wall seconds of this call.
+    workers : int
+        Workers that ran tasks (0 when nothing was left to run).
+    """
     done = store.records() if store is not None else {}
     if retry_failed:
         done = {k: r for k, r in done.items() if r.get("status") == "ok"}
     todo = [t for t in tasks if t.id not in done]
-    logger.info("study %r: %d tasks, %d finished, %d to run", study.name, len(tasks),
+    logger.info("%r: %d tasks, %d finished, %d to run", name, len(tasks),
                 len(tasks) - len(todo), len(todo))  # fmt: skip
     start = time.perf_counter()
     n_workers = 0
@@ -183,20 +253,15 @@ def run_study(
         with _client(client, workers or default_workers()) as cl:
             addresses = sorted(cl.scheduler_info()["workers"])
             n_workers = len(addresses)
-            futures = _submit(cl, todo, addresses)
+            futures = _submit(cl, runner, todo, addresses, group or (lambda t: None))
             keys = {_key(t): t for t in todo}
             _gather(futures, keys, done, store, len(tasks), progressbar)
             del futures
     seconds = time.perf_counter() - start
-    result = StudyResult(
-        study, collect(study, tasks, done), seconds, n_workers, store and store.out
-    )
     if store is not None:
         run = {"seconds": seconds, "workers": n_workers, "ran": len(todo)}
         write_atomic(Path(store.out) / "run.json", json.dumps(run))
-        result.save()
-    logger.info("%r", result)
-    return result
+    return done, seconds, n_workers
 
 
 def _key(task: Task) -> str:
@@ -204,26 +269,50 @@ def _key(task: Task) -> str:
     return f"pm-birl-task-{task.id}"
 
 
-def _submit(client, todo: list[Task], addresses: list[str]) -> list:
-    groups: dict[tuple, list[Task]] = defaultdict(list)
+def placement(sizes: list[int], n_workers: int) -> list[list[tuple[int, int]]]:
+    """Which worker runs how many tasks of each group: balanced, splitting few groups.
+
+    ``sizes[g]`` tasks of group ``g``; returns for each group a list of ``(worker, count)``.
+    Groups go largest first to the least loaded worker, each taking at most what brings
+    that worker to the even share ``ceil(total / n_workers)``, so a group is split only
+    where the share demands it (each split costs one more compilation of its shape).
+    """
+    share = -(-sum(sizes) // max(1, n_workers))
+    load = [0] * max(1, n_workers)
+    out: list[list[tuple[int, int]]] = [[] for _ in sizes]
+    for g in sorted(range(len(sizes)), key=lambda i: -sizes[i]):
+        left = sizes[g]
+        while left:
+            w = min(range(len(load)), key=lambda i: (load[i], i))
+            take = left if load[w] + left <= share else max(1, share - load[w])
+            out[g].append((w, take))
+            load[w] += take
+            left -= take
+    return out
+
+
+def _submit(client, runner, todo: list, addresses: list[str], group) -> list:
+    groups: dict[Any, list] = defaultdict(list)
     for task in todo:
-        groups[_shape_group(task)].append(task)
+        groups[group(task)].append(task)
+    members = list(groups.values())
     futures = []
-    for g, (_, members) in enumerate(sorted(groups.items(), key=lambda kv: -len(kv[1]))):
-        # a large group is split over the workers, a small one stays on one
-        n_split = max(1, min(len(addresses), len(members) * len(addresses) // len(todo)))
-        for j, task in enumerate(members):
-            target = addresses[(g + j % n_split) % len(addresses)] if addresses else None
-            futures.append(
-                client.submit(
-                    _task_runner,
-                    task,
-                    key=_key(task),
-                    pure=False,
-                    workers=[target] if target else None,
-                    allow_other_workers=True,
+    for tasks, plan in zip(members, placement([len(m) for m in members], len(addresses)),
+                           strict=True):  # fmt: skip
+        i = 0
+        for w, count in plan:
+            for task in tasks[i : i + count]:
+                futures.append(
+                    client.submit(
+                        runner,
+                        task,
+                        key=_key(task),
+                        pure=False,
+                        workers=[addresses[w]] if addresses else None,
+                        allow_other_workers=True,
+                    )
                 )
-            )
+            i += count
     return futures
 
 
@@ -257,6 +346,7 @@ def _gather(
                     "worker": "",
                     "status": "failed",
                     "error": f"{type(exc).__name__}: {exc}",
+                    "compiled": False,  # unknown: the worker is gone
                 }
             record = as_stored(record)  # as a rerun reads it back from the file
             done[record["id"]] = record

@@ -269,6 +269,7 @@ def run_task(task: Task) -> dict[str, Any]:
     start = time.perf_counter()
     clear_cache()
     cache = thread_cache()
+    built = cache.compilations
     record: dict[str, Any] = {
         "id": task.id,
         "coords": task.coords,
@@ -310,6 +311,8 @@ def run_task(task: Task) -> dict[str, Any]:
         )
     except Exception as exc:  # recorded: the other tasks go on
         logger.warning("task %s %s failed: %s: %s", task.id, task.coords, type(exc).__name__, exc)
-        record.update(status="failed", error=f"{type(exc).__name__}: {exc}")
+        # a model built before the fit failed is cached and counted: say so
+        record.update(status="failed", error=f"{type(exc).__name__}: {exc}",
+                      compiled=cache.compilations > built)  # fmt: skip
     record["seconds"] = time.perf_counter() - start
     return record

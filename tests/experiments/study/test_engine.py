@@ -49,7 +49,7 @@ OK_FIELDS = {
     "ess_bulk_min", "ess_tail_min", "divergences", "compiled", "compile_seconds",
     "fit_seconds", "seconds", "n_iterations", "n_demonstrations", "coverage_achieved",
 }  # fmt: skip
-FAILED_FIELDS = {"id", "coords", "status", "error", "worker", "seconds"}
+FAILED_FIELDS = {"id", "coords", "status", "error", "worker", "seconds", "compiled"}
 
 
 def outcome(record: dict) -> dict:
@@ -131,25 +131,33 @@ def test_records_are_complete(one):
 def test_compiles_once_per_shape_and_worker(run, request, shapes):
     result = request.getfixturevalue(run)
     groups: dict[tuple, list[dict]] = {}
-    for r in result.records:
-        if r["status"] == "ok":
-            groups.setdefault((r["worker"], shapes[r["id"]]), []).append(r)
+    for r in result.records:  # failed tasks too: a model built before a fit failed counts
+        groups.setdefault((r["worker"], shapes[r["id"]]), []).append(r)
     for (worker, key), members in groups.items():
         compiled = [r for r in members if r["compiled"]]
-        assert len(compiled) <= 1, (worker, key)
+        # once on a fresh worker; in `two` the first worker is warm from `one`
+        assert len(compiled) == 1 if run == "one" else len(compiled) <= 1, (worker, key)
         for r in members:
-            if not r["compiled"]:
+            if not r["compiled"] and r["status"] == "ok":
                 assert r["compile_seconds"] == 0.0
-    n_keys = len({shapes[r["id"]] for r in result.records if r["status"] == "ok"})
+    n_keys = len({shapes[r["id"]] for r in result.records})
     assert result.compilations <= len(groups)
     assert result.dataset.attrs["compilations"] == result.compilations
-    if run == "one":  # a fresh worker: every shape compiled once, on it
-        # (AVRIL's model may be built first by a task of `bad`, which shares its shape and
-        # fails before a record of the compilation)
-        assert n_keys - 1 <= result.compilations <= n_keys
-        for (_, key), members in groups.items():
-            if key[1] in ("nuts", "map"):
-                assert sum(r["compiled"] for r in members) == 1, key
+    if run == "one":  # a fresh worker: every shape compiled once, on it (AVRIL's model
+        # is built by whichever of `avril` and `bad`, which share its shape, runs first)
+        assert result.compilations == n_keys
+
+
+def test_placement_balances_the_workers_and_splits_few_groups():
+    from pm_birl.experiments.study.engine import placement
+
+    # three shapes of 40 tasks on 2 workers: 60 tasks each, one shape split (4 compiles)
+    plan = placement([40, 40, 40], 2)
+    per_worker = [sum(c for p in plan for w, c in p if w == k) for k in range(2)]
+    assert per_worker == [60, 60] and sum(len(p) for p in plan) == 4
+    assert [sum(c for _, c in p) for p in plan] == [40, 40, 40]
+    assert placement([3], 1) == [[(0, 3)]]
+    assert placement([2, 2], 3) == [[(0, 2)], [(1, 2)]]  # a worker may idle, no split
 
 
 # --- failures -------------------------------------------------------------------------
