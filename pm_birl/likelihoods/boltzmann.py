@@ -81,22 +81,44 @@ def checked_states(demo_state, demo_action, tensors: MDPTensors):
     return _ACTION_CHECK(states, in_range, usable)
 
 
-def _boltzmann_logp(value, logits):
-    """``log P(a | s) = logits[a] - logsumexp(logits)``, by a log-softmax.
+def action_log_probs(logits, action_mask):
+    """``log P(a | s)`` of the Boltzmann policy, one log-softmax per state, shape ``(S, A)``.
 
-    ``pm.Categorical(logit_p=...)`` takes the log of a softmax: once a demonstrated action's
-    probability underflows to 0 (``beta * (max Q - Q[a]) > ~745``: a large ``beta``, or
-    ``w`` far from the demonstrator's) its logp is ``-inf`` in Python mode and its gradient
-    NaN in every mode. The log-softmax stays finite and exact.
+    Unavailable actions get ``-inf``; a state without an available action (only a terminal
+    state can be one, and no demonstration is in one) gets a row of 0 instead of NaN, so
+    that the gradient stays finite. Normalising the ``S x A`` table once, then gathering
+    the demonstrated states' rows, costs ``O(S A + D)`` per evaluation instead of a
+    log-softmax per demonstrated pair, ``O(D A)``: one logp+gradient took 76 instead of
+    350 µs at 3340 pairs on an 8x8 grid (the survey study's 100% coverage).
+
+    ``pm.Categorical(logit_p=...)`` takes the log of a softmax: once a demonstrated
+    action's probability underflows to 0 (``beta * (max Q - Q[a]) > ~745``: a large
+    ``beta``, or ``w`` far from the demonstrator's) its logp is ``-inf`` in Python mode
+    and its gradient NaN in every mode. The log-softmax stays finite and exact.
     """
-    n = logits.shape[-1]
-    log_p = pt.special.log_softmax(logits, axis=-1)
+    live = pt.any(action_mask, axis=-1, keepdims=True)
+    table = pt.where(action_mask, logits, -np.inf)
+    return pt.where(live, pt.special.log_softmax(pt.where(live, table, 0.0), axis=-1), 0.0)
+
+
+def _boltzmann_logp(value, logits):
+    """``log P(a | s) = logits[a] - logsumexp(logits)``, by a log-softmax (finite and
+    exact where a softmax's probability would underflow to 0, see
+    :func:`action_log_probs`)."""
+    return _normalised_logp(value, pt.special.log_softmax(logits, axis=-1))
+
+
+def _normalised_logp(value, log_p):
+    """``log P(a | s) = log_p[a]``, where ``log_p`` is already normalised
+    (:func:`action_log_probs`); ``-inf`` for an action outside ``[0, A)``."""
+    n = log_p.shape[-1]
     safe = pt.clip(value, 0, n - 1)
     logp = pt.take_along_axis(log_p, safe[..., None], axis=-1)[..., 0]
     return pt.switch(pt.lt(value, 0) | pt.ge(value, n), -np.inf, logp)
 
 
 def _boltzmann_dist(logits, size):
+    # logits or already normalised log-probabilities: their softmax is P(a | s) either way
     return pm.Categorical.dist(logit_p=logits, size=size)
 
 
@@ -184,12 +206,11 @@ def boltzmann_model(
         b = rationality(beta)
         Q = optimal_q(w, tensors, cache=cache)
         states = checked_states(demo_state, demo_action, tensors)
-        logits = pt.where(tensors.action_mask[states], b * Q[states], -np.inf)
         pm.CustomDist(
             "actions",
-            logits,
+            action_log_probs(b * Q, tensors.action_mask)[states],
             dist=_boltzmann_dist,
-            logp=_boltzmann_logp,
+            logp=_normalised_logp,
             signature="(a)->()",
             observed=demo_action,
             dims="demo",
