@@ -7,6 +7,8 @@
     pm-birl [-v] fit CARD [--json PATH] [--png PATH] [--progress]
     pm-birl [-v] study CARD [--out DIR] [--scheduler ADDRESS] [--workers N]
                             [--retry-failed] [--no-progress] [--figures]
+    pm-birl [-v] calibrate CARD [--out DIR] [--scheduler ADDRESS] [--workers N]
+                                [--retry-failed] [--no-progress]
     pm-birl --version
 
 ``demo`` runs the standard experiment (the defaults of
@@ -34,6 +36,13 @@ written to ``--out`` (default ``study-<name>``) as it finishes; rerunning the sa
 resumes, skipping the finished tasks. At the end it writes ``results.nc`` and
 ``results.csv`` there (with ``--figures`` also the survey's figures as PNGs) and prints the
 time table.
+
+``calibrate`` runs a calibration card (:mod:`pm_birl.calibration`, e.g.
+``models/calibrate-boltzmann.toml``): simulation-based calibration on the same engine,
+one task per simulation, written to ``--out`` (default ``calibrate-<name>``) as it finishes
+and resumed on a rerun. At the end it writes ``results.nc``, ``uniformity.csv``,
+``summary.json``, ``ranks.png`` and ``ecdf.png`` there and prints the tests and the
+verdict (the exit status is 0 whether the ranks pass or fail: read the verdict).
 
 Exit status: 0 after a run (whether or not the convergence checks passed: read the
 diagnosis), 2 for bad input -- a usage error, or a :class:`~pm_birl.PMBirlError` such as
@@ -123,7 +132,95 @@ def _parser() -> argparse.ArgumentParser:
     study.add_argument(
         "--figures", action="store_true", help="also write the survey's figures as PNGs"
     )
+    calibrate = sub.add_parser(
+        "calibrate",
+        help="simulation-based calibration of a likelihood and sampler (resumable)",
+        description=(
+            "Run every simulation of a calibration card (a TOML file, see "
+            "pm_birl.calibration) not yet finished in --out, on a local dask cluster or an "
+            "existing one, and test the ranks for uniformity."
+        ),
+    )
+    calibrate.add_argument("card", type=Path, metavar="CARD", help="calibration card (.toml)")
+    calibrate.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="the calibration's directory (default calibrate-NAME)",
+    )
+    calibrate.add_argument(
+        "--scheduler", metavar="ADDRESS", help="run on this dask scheduler (tcp://host:port)"
+    )
+    calibrate.add_argument(
+        "--workers", type=int, metavar="N", help="local cluster workers (default: one per core)"
+    )
+    calibrate.add_argument(
+        "--retry-failed", action="store_true", help="run the failed simulations again"
+    )
+    calibrate.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
+
+
+def _client(args: argparse.Namespace):
+    """The client of ``--scheduler`` (None without it); refuses ``--workers`` with it."""
+    if args.scheduler is None:
+        return None
+    if args.workers is not None:
+        from pm_birl.errors import ParameterError
+
+        raise ParameterError(
+            f"--workers {args.workers} sizes a local cluster: leave it out with --scheduler"
+        )
+    from distributed import Client
+
+    try:
+        return Client(args.scheduler)
+    except OSError as exc:  # refused, timed out
+        raise OSError(
+            f"--scheduler {args.scheduler}: cannot connect to a dask scheduler there ({exc})"
+        ) from None
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
+    import matplotlib.pyplot as plt
+
+    from pm_birl.calibration import (
+        ecdf_differences,
+        load_calibration,
+        rank_histograms,
+        run_calibration,
+    )
+
+    card = load_calibration(args.card)
+    out = args.out if args.out is not None else Path(f"calibrate-{card.name}")
+    client = _client(args)
+    print(
+        f"pm-birl calibrate: {card.name!r}, {card.likelihood} / {card.method}, variant "
+        f"{card.variant!r}, N = {card.simulations} -> {out}",
+        flush=True,
+    )
+    try:
+        result = run_calibration(
+            card,
+            client,
+            out=out,
+            workers=args.workers,
+            progressbar=not args.no_progress,
+            retry_failed=args.retry_failed,
+        )
+    finally:
+        if client is not None:
+            client.close()
+    print(repr(result))
+    print()
+    print(result.table().to_string(float_format=lambda x: f"{x:.3g}"))
+    for name, draw in (("ranks", rank_histograms), ("ecdf", ecdf_differences)):
+        fig = draw(result)
+        fig.savefig(out / f"{name}.png", dpi=110)
+        plt.close(fig)
+    print(f"verdict: {result.verdict}")
+    print(f"wrote {out / 'results.nc'}, {out / 'uniformity.csv'}, ranks.png and ecdf.png")
+    return 0
 
 
 def _report(result, *, json_path: Path | None, png_path: Path | None) -> None:
@@ -249,6 +346,8 @@ def _run(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     if args.command == "study":
         return _run_study(args)
+    if args.command == "calibrate":
+        return _run_calibrate(args)
 
     from pm_birl.experiments.cards import read_card
     from pm_birl.experiments.gridworld import GridworldExperiment, run_experiment

@@ -31,7 +31,8 @@ LAYERS = {
     "metrics": 10,
     "plotting": 10,
     "experiments": 11,
-    "cli": 12,
+    "calibration": 12,
+    "cli": 13,
     "testing": 12,
 }
 
