@@ -28,6 +28,7 @@ SMALL_SIZES = {
     "PM_BIRL_NB_ITERATIONS": "2",  # 02: rounds of the trajectory fit
     "PM_BIRL_NB_STUDY_REPLICATES": "1",  # 04: replicates of the survey-small study
     "PM_BIRL_NB_WORKERS": "1",  # 04: one worker: each shape compiles once
+    "PM_BIRL_NB_CAL_SIMULATIONS": "12",  # 05: simulations of each calibration
 }
 
 #: Marker in front of the JSON line printed by the appended check cell.
@@ -138,6 +139,20 @@ assert len(r_hat) == 8 * REPLICATES and np.isfinite(r_hat).all()
 _result.update(n_tasks=len(table), compilations=result.compilations,
                wall_seconds=wall_seconds, r_hat_high_fraction=high_fraction,
                nevd_median={m: float(v) for m, v in per_method["nevd_median"].items()})
+""",
+    "05_calibration.ipynb": """
+import matplotlib.figure as _mf
+assert result.dataset.sizes["simulation"] == SIMULATIONS and not result.failed
+assert list(tests.index) == ["w[0]", "w[1]", "w_centred[0]", "w_centred[1]", "loglik", "value"]
+assert result.compilations == 1  # one worker: the fit compiled once, then swapped
+assert isinstance(ranks_figure, _mf.Figure) and isinstance(ecdf_figure, _mf.Figure)
+# fitting the prior piles the log-likelihood's ranks at the top (the truth explains its
+# own data better than prior draws do)
+_ll = float(broken["no_likelihood"].dataset["pit"].sel(quantity="loglik").mean())
+assert _ll > 0.7, _ll
+assert list(power.columns) == ["none", "double_beta", "no_likelihood"]
+_result.update(verdict=result.verdict, loglik_pit_prior=_ll,
+               p_holm_min={k: float(power[k].min()) for k in power.columns})
 """,
 }
 
