@@ -38,10 +38,10 @@ from typing import Any
 
 import numpy as np
 import pymc as pm
-from pytensor.graph.replace import graph_replace
 import pytensor.tensor as pt
 from pymc.pytensorf import compile as compile_pymc
 from pymc.pytensorf import reseed_rngs
+from pytensor.graph.replace import graph_replace
 
 from pm_birl.data import Demonstrations, rollouts
 from pm_birl.data.preferences import Preferences
