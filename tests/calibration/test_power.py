@@ -26,7 +26,7 @@ CARDS = {
 VARIANTS = (
     [("boltzmann", v) for v in ("double_beta", "wrong_discount", "drop_half", "no_likelihood")]
     + [("preference", v) for v in ("double_beta", "drop_half", "no_likelihood")]
-    + [("trajectory", "no_likelihood")]
+    + [("trajectory", "no_likelihood"), ("policywalk", "double_beta"), ("policywalk", "drop_half")]
 )
 
 
