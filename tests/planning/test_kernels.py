@@ -204,7 +204,10 @@ def test_warm_start_uses_the_new_weights_and_matches_the_planner():
         old_is_optimal = np.all(Q_ref[np.arange(mdp.n_states), pi][live] >= V_ref[live] - 1e-9)
         assert resolved != old_is_optimal
         if not resolved:
-            assert pi1 is pi  # the cheap path hands the same policy back
+            # the cheap path keeps the policy off ties, and hands the same array back unless
+            # the canonical choice among tied actions (kernels.canonical) changed it
+            np.testing.assert_array_equal(pi1[untied], pi[untied])
+            assert (pi1 is pi) == np.array_equal(pi1, pi)
         n_resolved += resolved
         n_cheap += not resolved
     assert n_resolved >= 5 and n_cheap >= 5  # both paths were exercised
