@@ -54,7 +54,7 @@ from pm_birl.experiments.calibration.simulate import (
     put_data,
     world_of,
 )
-from pm_birl.experiments.study.engine import run_tasks
+from pm_birl.experiments.study.engine import quiet_fits, run_tasks
 from pm_birl.experiments.study.store import StudyStore
 from pm_birl.experiments.study.worker import thread_cache
 from pm_birl.fitting.fit import fit
@@ -223,15 +223,8 @@ def run_simulation(sim: Simulation) -> dict[str, Any]:
 
 def _runner(sim: Simulation) -> dict[str, Any]:
     """What a worker runs (PyMC's and nutpie's per-fit messages kept quiet)."""
-    quiet = ("pymc", "pymc.sampling", "pymc.stats.convergence", "pytensor")
-    levels = {name: logging.getLogger(name).level for name in quiet}
-    for name in quiet:
-        logging.getLogger(name).setLevel(logging.WARNING)
-    try:
+    with quiet_fits():
         return run_simulation(sim)
-    finally:
-        for name, level in levels.items():
-            logging.getLogger(name).setLevel(level)
 
 
 def _group(sim: Simulation) -> tuple:

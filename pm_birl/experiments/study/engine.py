@@ -57,19 +57,27 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _task_runner(task: Task) -> dict[str, Any]:
-    """What a worker runs (quiet: PyMC's per-fit messages would flood the worker logs)."""
-    from pm_birl.experiments.study.worker import run_task
-
-    quiet = ("pymc", "pymc.sampling", "pymc.stats.convergence", "pytensor")
-    levels = {name: logging.getLogger(name).level for name in quiet}
-    for name in quiet:
+@contextlib.contextmanager
+def quiet_fits():
+    """PyMC's and PyTensor's loggers at WARNING for the block: their per-fit messages would
+    flood a worker's log (the study's and calibration's runners run under it)."""
+    names = ("pymc", "pymc.sampling", "pymc.stats.convergence", "pytensor")
+    levels = {name: logging.getLogger(name).level for name in names}
+    for name in names:
         logging.getLogger(name).setLevel(logging.WARNING)
     try:
-        return run_task(task)
+        yield
     finally:
         for name, level in levels.items():
             logging.getLogger(name).setLevel(level)
+
+
+def _task_runner(task: Task) -> dict[str, Any]:
+    """What a worker runs."""
+    from pm_birl.experiments.study.worker import run_task
+
+    with quiet_fits():
+        return run_task(task)
 
 
 def _shape_group(task: Task) -> tuple:
