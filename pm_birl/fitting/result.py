@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import xarray as xr
 
 from pm_birl.diagnostics import Diagnosis
+from pm_birl.errors import ParameterError
 
-__all__ = ["FitResult"]
+__all__ = ["FitResult", "as_datatree"]
+
+#: What :func:`as_datatree` accepts, for error messages.
+ACCEPTED_RESULTS = (
+    "a pm_birl.FitResult (from pm_birl.fit or pm_birl.load), an xarray.DataTree (from "
+    "pymc.sample, or loaded with xarray.open_datatree / arviz.from_netcdf) or an object "
+    "whose `.idata` is one (e.g. pm_birl.TrajectoryFit)"
+)
 
 
 class FitResult(NamedTuple):
@@ -50,3 +58,41 @@ class FitResult(NamedTuple):
     def w_mean(self, var_name: str = "w") -> np.ndarray:
         """Posterior mean of ``var_name`` over chains and draws, shape ``(K,)``."""
         return self.idata["posterior"][var_name].mean(("chain", "draw")).values
+
+
+def as_datatree(result: Any, *, arg: str = "result") -> xr.DataTree:
+    """The :class:`xarray.DataTree` of any fit result, for every function that takes one.
+
+    Parameters
+    ----------
+    result : FitResult, xarray.DataTree, or an object with an ``idata`` DataTree
+        A :class:`FitResult` (fresh from :func:`pm_birl.fit` or from :func:`pm_birl.load`),
+        a DataTree (:func:`pymc.sample` in PyMC 6, or one read back with
+        :func:`xarray.open_datatree`), or anything whose ``idata`` attribute is a DataTree
+        (:class:`~pm_birl.fitting.trajectory.TrajectoryFit`).
+    arg : str, default "result"
+        The caller's argument name, used in the error message.
+
+    Returns
+    -------
+    xarray.DataTree
+        The result's DataTree itself (not a copy).
+
+    Raises
+    ------
+    ParameterError
+        If ``result`` is none of the accepted forms; the message names ``arg``, the type
+        received and the accepted forms (never the value's repr, which can be kilobytes).
+    """
+    if isinstance(result, xr.DataTree):
+        return result
+    if isinstance(result, FitResult):
+        idata = result.idata
+    else:
+        idata = getattr(result, "idata", None)
+    if isinstance(idata, xr.DataTree):
+        return idata
+    got = type(result).__module__ + "." + type(result).__qualname__
+    if isinstance(result, xr.Dataset | xr.DataArray):
+        got += " (a single group: pass the whole DataTree)"
+    raise ParameterError(f"`{arg}` must be {ACCEPTED_RESULTS}; got {got}")
