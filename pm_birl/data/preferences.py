@@ -296,7 +296,7 @@ def rank_by_return(
     discount: float | None = None,
     rng: np.random.Generator | int | None = None,
 ) -> Preferences:
-    """Preferences between trajectories ordered by their true return ``w . Phi``.
+    """Preferences between trajectories ordered by their true return ``w · Phi``.
 
     Parameters
     ----------
