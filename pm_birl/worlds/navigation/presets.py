@@ -51,7 +51,7 @@ _KEEP_CLEAR = 1.0
 
 
 def reference_weights(behaviour: str, *, feature_names: Sequence[str] | None = None) -> np.ndarray:
-    """The paper's weights for a behaviour, as reward weights ``w`` with ``R = w . phi``.
+    """The paper's weights for a behaviour, as reward weights ``w`` with ``R = w · phi``.
 
     Costs enter negated: polite is ``w = -[2.0, 1.35, 0.002]`` on
     ``[relation, social, goal_deviation]``.
