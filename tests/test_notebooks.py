@@ -176,15 +176,23 @@ def test_notebooks_found():
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_is_stored_without_outputs(path):
+def test_notebook_is_stored_from_one_clean_run(path):
+    # The notebooks are committed with the outputs of scripts/execute_notebooks.py (a
+    # full-size run; the docs site renders them): every code cell ran once, in order, in one
+    # kernel, and none stored an error. A notebook not yet run by the script has no outputs
+    # at all; a half-run or hand-edited mix of the two fails.
     import nbformat
 
     nb = nbformat.read(path, as_version=4)
     nbformat.validate(nb)
-    for i, cell in enumerate(nb.cells):
-        if cell.cell_type == "code":
-            assert not cell.outputs, f"{path.name}: cell {i} has stored outputs; clear them"
-            assert cell.execution_count is None, f"{path.name}: cell {i} has an execution count"
+    code = [c for c in nb.cells if c.cell_type == "code" and c.source.strip()]
+    counts = [c.execution_count for c in code]
+    if all(n is None for n in counts) and not any(c.outputs for c in code):
+        return  # not run yet: stored without outputs
+    assert counts == list(range(1, len(code) + 1)), f"{path.name}: execution counts {counts}"
+    for i, cell in enumerate(code):
+        errors = [o for o in cell.outputs if o.output_type == "error"]
+        assert not errors, f"{path.name}: code cell {i} stored an error: {errors[0].ename}"
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
