@@ -12,7 +12,9 @@ input forms into the planner arrays and back:
   over the actions, rows of terminal states dropped, the default action mask);
   :class:`CompiledMDP` is the one validation of the arrays;
 * :func:`graph_from_mdp`: the networkx graph of compiled arrays, for worlds built from
-  arrays.
+  arrays;
+* :func:`gymnasium_arrays`: the arrays of a tabular gymnasium environment's model
+  ``env.unwrapped.P`` (duck-typed: gymnasium itself is not imported here).
 
 Index conventions are those of :mod:`pm_birl.mdp`: state-action pair ``(s, a)`` is CSR
 row ``s * A + a``.
@@ -32,7 +34,7 @@ from pm_birl._validation import as_finite_float_array, is_int, is_real
 from pm_birl.errors import WorldError
 from pm_birl.mdp import ROW_SUM_TOL, CompiledMDP
 
-__all__ = ["compile_arrays", "compile_graph", "graph_from_mdp"]
+__all__ = ["compile_arrays", "compile_graph", "graph_from_mdp", "gymnasium_arrays"]
 
 logger = logging.getLogger(__name__)
 
@@ -446,3 +448,189 @@ def graph_from_mdp(
                 attrs["features"] = np.array(mdp.features[s, a])
             G.add_edge(s, t, key=a if edge_key is None else edge_key(a), **attrs)
     return G
+
+
+# ---------------------------------------------------------------------------------------
+# tabular gymnasium environments
+# ---------------------------------------------------------------------------------------
+#: Action names of the tabular toy-text environments, by the class of ``env.unwrapped``.
+GYMNASIUM_ACTION_NAMES: dict[str, tuple[str, ...]] = {
+    "FrozenLakeEnv": ("left", "down", "right", "up"),
+    "CliffWalkingEnv": ("up", "right", "down", "left"),
+    "TaxiEnv": ("south", "north", "east", "west", "pickup", "dropoff"),
+}
+
+#: The named feature sets of :func:`gymnasium_arrays`.
+GYMNASIUM_FEATURES = ("arrival", "reward", "state")
+
+
+def _gymnasium_model(env) -> tuple[Mapping, Any]:
+    """``env.unwrapped.P`` and ``env.unwrapped``, or a WorldError saying what is missing."""
+    unwrapped = getattr(env, "unwrapped", env)
+    P = getattr(unwrapped, "P", None)
+    if not isinstance(P, Mapping | Sequence) or not len(P):
+        raise WorldError(
+            f"`env` ({type(env).__name__}) has no tabular model `env.unwrapped.P`; expected "
+            "P[s][a] = [(probability, next_state, reward, terminated), ...] as the toy-text "
+            "environments (FrozenLake, CliffWalking, Taxi) have"
+        )
+    return P, unwrapped
+
+
+def gymnasium_arrays(env, *, features="arrival") -> dict[str, Any]:
+    """The transition and feature arrays of a tabular gymnasium environment.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        An environment whose ``env.unwrapped.P[s][a]`` is a list of
+        ``(probability, next_state, reward, terminated)`` outcomes, for states
+        ``0 .. S-1`` and actions ``0 .. A-1``.
+    features : str, sequence of str, or array_like
+        See :meth:`ControllerGraph.from_gymnasium
+        <pm_birl.worlds.graph.ControllerGraph.from_gymnasium>`.
+
+    Returns
+    -------
+    dict
+        ``transitions`` (sparse, shape ``(S' * A, S')``), ``features`` (``(S', A, K)``),
+        ``terminal`` (``(S',)`` bool), ``feature_names`` (``K`` str or None),
+        ``start_states`` (int array or None), ``action_names`` (``A`` str or None) and
+        ``sink`` (bool: whether state ``S`` was added), with ``S' = S`` or ``S + 1``.
+
+    Raises
+    ------
+    WorldError
+        For an environment without ``P``, a malformed outcome (naming ``P[s][a]`` and the
+        entry), a next state outside ``0 .. S-1``, states with different numbers of
+        actions, or features of the wrong form.
+    """
+    P, unwrapped = _gymnasium_model(env)
+    S = len(P)
+    try:
+        states = sorted(P.keys()) if isinstance(P, Mapping) else list(range(S))
+    except TypeError:
+        states = None
+    if states != list(range(S)):
+        raise WorldError(
+            f"`env.unwrapped.P` must be indexed by the states 0 .. {S - 1}, got keys "
+            f"{list(P.keys())[:5] if isinstance(P, Mapping) else '?'}"
+        )
+    A = len(P[0])
+    rows: list[int] = []
+    cols: list[int] = []
+    probs: list[float] = []
+    rewards: list[float] = []
+    ended: list[bool] = []
+    for s in range(S):
+        acts = P[s]
+        if len(acts) != A:
+            raise WorldError(
+                f"`env.unwrapped.P`[{s}] has {len(acts)} actions but P[0] has {A}; every state "
+                "must list the same actions"
+            )
+        for a in range(A):
+            try:
+                outcomes = acts[a]
+            except (KeyError, IndexError):
+                raise WorldError(f"`env.unwrapped.P`[{s}] has no action {a}") from None
+            for entry in outcomes:
+                ok = isinstance(entry, Sequence) and len(entry) == 4
+                if ok:
+                    p, nxt, r, term = entry
+                    ok = is_real(p) and is_int(nxt) and is_real(r)
+                if not ok:
+                    raise WorldError(
+                        f"`env.unwrapped.P`[{s}][{a}] holds {entry!r:.80}; each outcome must be "
+                        "(probability, next_state, reward, terminated)"
+                    )
+                if not 0 <= nxt < S:
+                    raise WorldError(
+                        f"`env.unwrapped.P`[{s}][{a}] leads to state {nxt!r}, outside 0 .. {S - 1}"
+                    )
+                rows.append(s * A + a)
+                cols.append(int(nxt))
+                probs.append(float(p))
+                rewards.append(float(r))
+                ended.append(bool(term))
+    rows_a = np.asarray(rows, dtype=np.int64)
+    cols_a = np.asarray(cols, dtype=np.int64)
+    probs_a = np.asarray(probs, dtype=np.float64)
+    ended_a = np.asarray(ended, dtype=bool)
+    # a state is terminal when every outcome reaching it ends the episode (FrozenLake's holes
+    # and goal); an ending outcome into a state that others reach without ending (Taxi's
+    # drop-off) goes to one added absorbing state S instead
+    reached = np.zeros(S, dtype=bool)
+    reached[cols_a] = True
+    continues = np.zeros(S, dtype=bool)
+    continues[cols_a[~ended_a]] = True
+    terminal = reached & ~continues
+    source_state = rows_a // A
+    live_row = ~terminal[source_state]
+    redirect = ended_a & continues[cols_a] & live_row
+    sink = bool(redirect.any())
+    n = S + 1 if sink else S
+    cols_a = np.where(redirect, S, cols_a)
+    terminal = np.concatenate([terminal, [True]]) if sink else terminal
+    transitions = sp.coo_array(
+        (probs_a[live_row], (rows_a[live_row], cols_a[live_row])), shape=(n * A, n)
+    )
+    # expected immediate reward and arrival probabilities of the live rows
+    exp_reward = np.zeros(n * A)
+    np.add.at(exp_reward, rows_a[live_row], probs_a[live_row] * np.asarray(rewards)[live_row])
+    live_states = ~terminal
+
+    def named(kind: str) -> tuple[np.ndarray, list[str]]:
+        if kind == "reward":
+            return exp_reward.reshape(n, A, 1), ["reward"]
+        if kind == "state":
+            idx = np.flatnonzero(live_states)
+            f = np.zeros((n, A, idx.size))
+            f[idx, :, np.arange(idx.size)] = 1.0
+            return f, [f"in_{s}" for s in idx]
+        arrival = sp.coo_array(
+            (probs_a[live_row], (rows_a[live_row], cols_a[live_row])), shape=(n * A, n)
+        ).toarray()
+        names = [f"arrive_{s}" for s in range(S)] + (["arrive_end"] if sink else [])
+        return arrival.reshape(n, A, n), names
+
+    kinds = [features] if isinstance(features, str) else features
+    if isinstance(kinds, list | tuple) and kinds and all(isinstance(k, str) for k in kinds):
+        unknown = [k for k in kinds if k not in GYMNASIUM_FEATURES]
+        if unknown or len(set(kinds)) != len(kinds):
+            raise WorldError(
+                f"`features` = {features!r}: expected one or several distinct names of "
+                f"{GYMNASIUM_FEATURES}, or an array of shape (S, K) or (S, A, K) with "
+                f"(S, A) = ({S}, {A})"
+            )
+        parts = [named(k) for k in kinds]
+        feats = np.concatenate([f for f, _ in parts], axis=-1)
+        names: list[str] | None = [name for _, ns in parts for name in ns]
+    else:
+        feats = as_finite_float_array("features", features, ndim=(2, 3), error=WorldError)
+        if feats.shape[0] not in (S, n) or (feats.ndim == 3 and feats.shape[1] != A):
+            raise WorldError(
+                f"`features` must have shape (S, K) or (S, A, K) with (S, A) = ({S}, {A}), "
+                f"one row per state of the environment, got shape {feats.shape}"
+            )
+        if feats.ndim == 2:
+            feats = np.broadcast_to(feats[:, None, :], (feats.shape[0], A, feats.shape[1]))
+        if feats.shape[0] == S and sink:  # the added absorbing state has no features
+            feats = np.concatenate([feats, np.zeros((1, *feats.shape[1:]))])
+        names = None
+    distrib = getattr(unwrapped, "initial_state_distrib", None)
+    starts = None
+    if distrib is not None and np.shape(distrib) == (S,):
+        starts = np.flatnonzero(np.asarray(distrib) > 0)
+        starts = starts[~terminal[starts]] if starts.size else None
+        if starts is not None and not starts.size:
+            starts = None
+    return {
+        "transitions": transitions,
+        "features": feats,
+        "terminal": terminal,
+        "feature_names": names,
+        "start_states": starts,
+        "action_names": GYMNASIUM_ACTION_NAMES.get(type(unwrapped).__name__),
+        "sink": sink,
+    }

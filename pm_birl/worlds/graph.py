@@ -46,11 +46,48 @@ import xarray as xr
 from pm_birl._validation import is_int
 from pm_birl.errors import WorldError
 from pm_birl.mdp import CompiledMDP
-from pm_birl.worlds.compile import compile_arrays, compile_graph, graph_from_mdp
+from pm_birl.worlds.compile import (
+    compile_arrays,
+    compile_graph,
+    graph_from_mdp,
+    gymnasium_arrays,
+)
 
-__all__ = ["ControllerGraph"]
+__all__ = ["ControllerGraph", "GYM_INSTALL_HINT"]
 
 logger = logging.getLogger(__name__)
+
+#: What :meth:`ControllerGraph.from_gymnasium` says when gymnasium is missing.
+GYM_INSTALL_HINT = "pip install pm_birl[gym]"
+
+#: How many labels an error message lists before it says how many there are.
+_LABELS_SHOWN = 8
+
+
+def _check_action_names(action_names, n_actions: int) -> tuple[str, ...] | None:
+    """``action_names`` as ``A`` distinct non-empty strings, or None."""
+    if action_names is None:
+        return None
+    names = [action_names] if isinstance(action_names, str) else list(action_names)
+    if (
+        len(names) != n_actions
+        or len(set(names)) != n_actions
+        or not all(isinstance(n, str) and n for n in names)
+    ):
+        raise WorldError(
+            f"`action_names` must be {n_actions} distinct non-empty strings (one per action "
+            f"slot), got {action_names!r:.120}"
+        )
+    return tuple(names)
+
+
+def format_labels(labels: Sequence, *, shown: int = _LABELS_SHOWN) -> str:
+    """``labels`` for an error message: the first ``shown`` and how many there are in all."""
+    labels = list(labels)
+    head = ", ".join(repr(x) for x in labels[:shown])
+    if len(labels) > shown:
+        return f"{head}, ... ({len(labels)} in all)"
+    return head
 
 
 class ControllerGraph:
@@ -71,6 +108,10 @@ class ControllerGraph:
         ``K`` distinct names; ``"f0", "f1", ...`` by default.
     start_states : iterable of vertices, optional
         Vertices that episodes start from; every non-goal vertex by default.
+    action_names : sequence of str, optional
+        ``A`` distinct names of the action slots (the models' ``action`` coords, and labels
+        that :meth:`~pm_birl.Demonstrations.from_dataframe` maps to slots); the slots
+        ``0 .. A-1`` by default.
 
     Raises
     ------
@@ -80,8 +121,9 @@ class ControllerGraph:
         For a malformed graph: non-finite features or probabilities, probabilities outside
         ``[0, 1]`` or not summing to 1, a non-goal vertex with no outgoing edge, a goal
         with one, inconsistent feature lengths, unknown vertices in ``outcomes``,
-        ``goals`` or ``start_states``, bad or duplicate ``action`` slots, or a discount
-        outside ``[0, 1)``. The message names the vertex or edge and the bad value.
+        ``goals`` or ``start_states``, bad or duplicate ``action`` slots, a discount
+        outside ``[0, 1)``, or ``action_names`` that are not ``A`` distinct strings. The
+        message names the vertex or edge and the bad value.
 
     Notes
     -----
@@ -110,6 +152,7 @@ class ControllerGraph:
         goals: Iterable[Hashable] | None = None,
         feature_names: Sequence[str] | None = None,
         start_states: Iterable[Hashable] | None = None,
+        action_names: Sequence[str] | None = None,
     ) -> None:
         if not isinstance(graph, nx.DiGraph):
             raise TypeError(
@@ -123,7 +166,13 @@ class ControllerGraph:
             feature_names=feature_names,
             start_states=start_states,
         )
-        self._setup(mdp, goals=goal_idx, vertices=vertices, graph=graph)
+        self._setup(
+            mdp,
+            goals=goal_idx,
+            vertices=vertices,
+            graph=graph,
+            action_names=_check_action_names(action_names, mdp.n_actions),
+        )
 
     # --- construction helpers -----------------------------------------------------------
     def _setup(
@@ -134,8 +183,10 @@ class ControllerGraph:
         vertices: list | None = None,
         graph: nx.DiGraph | None = None,
         vertex_features: np.ndarray | None = None,
+        action_names: tuple[str, ...] | None = None,
     ) -> None:
         """Store the compiled arrays; ``vertices=None`` means the vertices are ``0..S-1``."""
+        self._action_names = action_names
         self._mdp = mdp
         self._goal_idx = np.asarray(goals, dtype=np.int64)
         self._vertices = vertices
@@ -154,6 +205,7 @@ class ControllerGraph:
         terminal=None,
         feature_names: Sequence[str] | None = None,
         start_states=None,
+        action_names: Sequence[str] | None = None,
     ) -> ControllerGraph:
         """Build a controller graph directly from transition and feature arrays.
 
@@ -189,6 +241,8 @@ class ControllerGraph:
             ``K`` distinct names; ``"f0", "f1", ...`` by default.
         start_states : ndarray of int, optional
             State indices that episodes start from; every non-terminal state by default.
+        action_names : sequence of str, optional
+            ``A`` distinct names of the action slots; the slots ``0 .. A-1`` by default.
 
         Returns
         -------
@@ -213,9 +267,130 @@ class ControllerGraph:
             start_states=start_states,
         )
         obj = ControllerGraph.__new__(ControllerGraph)
-        obj._setup(mdp, goals=np.flatnonzero(mdp.terminal), vertex_features=vertex_features)
+        obj._setup(
+            mdp,
+            goals=np.flatnonzero(mdp.terminal),
+            vertex_features=vertex_features,
+            action_names=_check_action_names(action_names, mdp.n_actions),
+        )
         logger.debug("ControllerGraph.from_arrays: %r", mdp)
         return obj
+
+    @classmethod
+    def from_gymnasium(
+        cls,
+        env,
+        *,
+        features="arrival",
+        discount: float = 0.95,
+        feature_names: Sequence[str] | None = None,
+        action_names: Sequence[str] | None = None,
+        make_kwargs: dict | None = None,
+    ) -> ControllerGraph:
+        """Build the world of a tabular gymnasium environment from its model ``env.unwrapped.P``.
+
+        ``P[s][a]`` is a list of ``(probability, next_state, reward, terminated)``
+        outcomes, as the toy-text environments FrozenLake, CliffWalking and Taxi have.
+        State ``s`` and action slot ``a`` of the world are the environment's own
+        (observations and actions of :class:`gymnasium.spaces.Discrete` spaces), so
+        recorded episodes index the world directly.
+
+        Parameters
+        ----------
+        env : gymnasium.Env or str
+            The environment, or its id for :func:`gymnasium.make` (then gymnasium is
+            imported; install it with ``pip install pm_birl[gym]``).
+        features : str, sequence of str, or array_like
+            The reward features ``phi(s, a)``:
+
+            * ``"arrival"`` (the default): ``phi_k(s, a) = P(s' = k | s, a)``, one feature per
+              state (named ``"arrive_k"``): ``w[k]`` is the reward of arriving in state
+              ``k``. It can express any reward of the state reached, such as FrozenLake's
+              goal and holes, which a feature of the current state cannot (terminal states
+              take no action, so their own features never count; a goal's reward belongs
+              on the transitions into it).
+            * ``"reward"``: one feature, the expected immediate reward
+              ``sum P(s' | s, a) r(s, a, s')`` of the environment (named ``"reward"``):
+              ``w`` is then how strongly the demonstrator follows the environment's reward.
+            * ``"state"``: one-hot indicators of the current non-terminal state (named
+              ``"in_s"``).
+            * several of these names, concatenated in the order given, e.g.
+              ``("reward", "state")``.
+            * an array of shape ``(S, K)`` (state features) or ``(S, A, K)``, ``features[s,
+              a, k]`` with ``(S, A)`` the environment's; name them with ``feature_names``.
+
+            The one-hot sets sum to 1 over the features for every pair, so that the
+            likelihood hardly constrains ``sum(w)``: fit them with the low-rank mass matrix
+            (``pm_birl.fit``'s default).
+        discount : float, default 0.95
+            Discount factor in ``[0, 1)``.
+        feature_names : sequence of str, optional
+            ``K`` distinct names; the names above for named features, ``"f0", ...`` for
+            an array.
+        action_names : sequence of str, optional
+            ``A`` distinct names of the actions; FrozenLake's ``("left", "down", "right",
+            "up")``, CliffWalking's ``("up", "right", "down", "left")`` and Taxi's
+            ``("south", "north", "east", "west", "pickup", "dropoff")`` are known, other
+            environments' slots are ``0 .. A-1``.
+        make_kwargs : dict, optional
+            Keyword arguments of :func:`gymnasium.make` when ``env`` is an id, e.g.
+            ``{"map_name": "4x4", "is_slippery": True}``.
+
+        Returns
+        -------
+        ControllerGraph
+            Whose vertices are the ints ``0 .. S-1`` (``0 .. S``, see Notes). A state is
+            terminal when every outcome that reaches it has ``terminated`` True
+            (FrozenLake's holes and goal, CliffWalking's goal); terminal states take no
+            action and have value 0. Episodes start in the states of
+            ``env.unwrapped.initial_state_distrib`` where the environment has one.
+
+        Raises
+        ------
+        ImportError
+            If ``env`` is an id and gymnasium is not installed (the message says
+            ``pip install pm_birl[gym]``).
+        WorldError
+            For an environment without a tabular ``P``, a malformed outcome (the state,
+            action and entry named), unknown feature names, features of the wrong shape,
+            or bad ``feature_names`` / ``action_names`` / ``discount``.
+
+        Notes
+        -----
+        Where an outcome ends the episode in a state that other outcomes reach without
+        ending it (Taxi's successful drop-off), the episode's end cannot be a property
+        of that state: such outcomes lead instead to one added absorbing terminal state
+        ``S`` (the last state, named ``"arrive_end"`` among the arrival features, with
+        features 0). The environment's own states keep their indices.
+
+        Examples
+        --------
+        >>> import gymnasium as gym  # doctest: +SKIP
+        >>> env = gym.make("FrozenLake-v1", map_name="4x4", is_slippery=True)  # doctest: +SKIP
+        >>> world = ControllerGraph.from_gymnasium(env, discount=0.95)  # doctest: +SKIP
+        >>> world.n_states, world.n_actions, world.action_names  # doctest: +SKIP
+        (16, 4, ('left', 'down', 'right', 'up'))
+        """
+        if isinstance(env, str):
+            env = _make_gymnasium(env, make_kwargs)
+        elif make_kwargs is not None:
+            raise WorldError(
+                "`make_kwargs` applies only when `env` is an environment id (str); got an "
+                f"environment of type {type(env).__name__}"
+            )
+        arrays = gymnasium_arrays(env, features=features)
+        names = feature_names if feature_names is not None else arrays["feature_names"]
+        world = cls.from_arrays(
+            arrays["transitions"],
+            arrays["features"],
+            discount,
+            terminal=arrays["terminal"],
+            feature_names=names,
+            start_states=arrays["start_states"],
+            action_names=action_names if action_names is not None else arrays["action_names"],
+        )
+        logger.debug("ControllerGraph.from_gymnasium(%s): %r", type(env).__name__, world)
+        return world
 
     # --- properties -----------------------------------------------------------------
     @property
@@ -254,6 +429,55 @@ class ControllerGraph:
         if self._vertices is None:
             self._vertices = list(range(self.n_states))
         return list(self._vertices)
+
+    @property
+    def action_names(self) -> tuple[str, ...] | None:
+        """Names of the action slots ``0 .. A-1``, or None when the slots are unnamed."""
+        return self._action_names
+
+    @property
+    def state_labels(self) -> list:
+        """The label of each state, ``state_labels[s]``: its vertex.
+
+        :meth:`state_index` maps a label back; :meth:`~pm_birl.Demonstrations.from_dataframe`
+        maps a column of labels.
+        """
+        return self.vertices
+
+    @property
+    def action_labels(self) -> list:
+        """The label of each action slot: :attr:`action_names`, or the slots ``0 .. A-1``."""
+        if self._action_names is None:
+            return list(range(self.n_actions))
+        return list(self._action_names)
+
+    def state_index(self, label: Hashable) -> int:
+        """The state index ``s`` whose label (:attr:`state_labels`) is ``label``.
+
+        Raises
+        ------
+        WorldError
+            If ``label`` is not a state label; the message lists the labels (truncated).
+        """
+        return _lookup(self._label_index("state"), label, "state", self.state_labels)
+
+    def action_index(self, label: Hashable) -> int:
+        """The action slot ``a`` whose label (:attr:`action_labels`) is ``label``.
+
+        Raises
+        ------
+        WorldError
+            If ``label`` is not an action label; the message lists the labels.
+        """
+        return _lookup(self._label_index("action"), label, "action", self.action_labels)
+
+    def _label_index(self, kind: str) -> dict:
+        """``{label: index}`` of the states or actions (cached)."""
+        cache = self.__dict__.setdefault("_label_indices", {})
+        if kind not in cache:
+            labels = self.state_labels if kind == "state" else self.action_labels
+            cache[kind] = {label: i for i, label in enumerate(labels)}
+        return cache[kind]
 
     @property
     def goals(self) -> list:
@@ -324,3 +548,29 @@ class ControllerGraph:
     # --- lazy graph -----------------------------------------------------------------
     def _build_graph(self) -> nx.MultiDiGraph:
         return graph_from_mdp(self._mdp, vertex_features=self._vertex_features)
+
+
+def _lookup(index: dict, label, kind: str, labels: list) -> int:
+    try:
+        return index[label]
+    except (KeyError, TypeError):
+        raise WorldError(
+            f"{label!r:.80} is not {'an' if kind == 'action' else 'a'} {kind} label of the world; "
+            f"its {kind} labels are "
+            f"{format_labels(labels)}"
+        ) from None
+
+
+def _make_gymnasium(env_id: str, make_kwargs: dict | None):
+    """``gymnasium.make(env_id, **make_kwargs)``, importing gymnasium only now."""
+    try:
+        import gymnasium
+    except ImportError as exc:
+        raise ImportError(
+            f"ControllerGraph.from_gymnasium({env_id!r}) needs gymnasium, an optional "
+            f"dependency of pm_birl: {GYM_INSTALL_HINT}"
+        ) from exc
+    try:
+        return gymnasium.make(env_id, **(make_kwargs or {}))
+    except gymnasium.error.Error as exc:
+        raise WorldError(f"`env` = {env_id!r}: gymnasium.make failed: {exc}") from exc

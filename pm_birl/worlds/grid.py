@@ -14,7 +14,7 @@ reward of weights ``w`` is ``R[s, a] = w[cell_type[s]]``.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -61,6 +61,35 @@ def check_grid_memory(size: int, n_features: int, *, error=ParameterError) -> in
     return need
 
 
+def _check_feature_names(feature_names, K: int) -> tuple[str, ...] | None:
+    """``feature_names`` of a grid as ``K`` distinct non-empty strings, or None."""
+    if feature_names is None:
+        return None
+    if isinstance(feature_names, str) or not isinstance(feature_names, Sequence):
+        raise ParameterError(
+            f"`feature_names` must be a sequence of {K} distinct strings (one per cell type), "
+            f"got {feature_names!r:.80}"
+        )
+    names = list(feature_names)
+    bad = [n for n in names if not isinstance(n, str) or not n]
+    if bad:
+        raise ParameterError(
+            f"`feature_names` must hold non-empty strings, got {bad[0]!r:.80} among {names!r:.120}"
+        )
+    if len(names) != K:
+        raise ParameterError(
+            f"`feature_names` has {len(names)} names but `n_features` = {K}: give one name "
+            "per cell type"
+        )
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ParameterError(
+            f"`feature_names` must be distinct, but {dupes!r:.80} appear more than once in "
+            f"{names!r:.120}"
+        )
+    return tuple(names)
+
+
 #: Row and column offsets of the actions up, right, down, left.
 _MOVES = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]], dtype=np.int64)
 
@@ -74,7 +103,7 @@ class GridWorld(ControllerGraph):
         Side of the grid (>= 2); ``S = size * size`` states.
     n_features : int, default 4
         Number of cell types ``K`` (>= 1); the features are one-hot, named ``"f0"`` ..
-        ``"f{K-1}"``.
+        ``"f{K-1}"`` unless ``feature_names`` names them.
     slip : float, default 0.0
         Probability in ``[0, 1)`` that a move goes in one of the other three directions
         (uniformly) instead of the intended one.
@@ -86,11 +115,16 @@ class GridWorld(ControllerGraph):
     goals : iterable, optional
         Terminal cells, each a state index ``s`` or a ``(row, col)`` pair. A goal has no
         available action and value 0.
+    feature_names : sequence of str, optional
+        ``K`` distinct non-empty names of the cell types, e.g. ``["water", "grass",
+        "road", "goal"]``: the world's :attr:`feature_names` and so the ``feature`` coords
+        of the models built on it (the names of ``w`` in every posterior).
 
     Raises
     ------
     ParameterError
-        For a bad ``size``, ``n_features``, ``slip`` or ``seed``, or a ``size`` and
+        For a bad ``size``, ``n_features``, ``slip``, ``seed`` or ``feature_names`` (not
+        ``K`` distinct non-empty strings), or a ``size`` and
         ``n_features`` whose arrays would need more than :data:`MAX_WORLD_BYTES` (the
         message says how much), checked before anything is allocated.
     WorldError
@@ -127,9 +161,11 @@ class GridWorld(ControllerGraph):
         seed: int | None = 0,
         *,
         goals: Iterable | None = None,
+        feature_names: Sequence[str] | None = None,
     ) -> None:
         size = check_int("size", size, lower=2)
         K = check_int("n_features", n_features, lower=1)
+        feature_names = _check_feature_names(feature_names, K)
         slip = check_probability("slip", slip, open_high=True)
         if seed is not None:
             seed = check_int("seed", seed, lower=0)
@@ -168,8 +204,9 @@ class GridWorld(ControllerGraph):
             discount,
             action_mask=np.broadcast_to(live[:, None], (S, 4)),
             terminal=~live,
+            feature_names=feature_names,
         )
-        self._setup(mdp, goals=goal_idx, vertex_features=onehot)
+        self._setup(mdp, goals=goal_idx, vertex_features=onehot, action_names=self.ACTIONS)
         self._size = size
         self._slip = slip
         self._seed = seed
@@ -249,6 +286,29 @@ class GridWorld(ControllerGraph):
             .assign_coords(action_name=("action", list(self.ACTIONS)))
         )
 
+    @property
+    def state_labels(self) -> list[tuple[int, int]]:
+        """The ``(row, col)`` of each state: ``state_labels[s] == position(s)``."""
+        row, col = np.divmod(np.arange(self.n_states), self._size)
+        return list(zip(row.tolist(), col.tolist(), strict=True))
+
+    def state_index(self, label) -> int:
+        """The state of cell ``label = (row, col)``, or ``label`` itself if it is a state index.
+
+        Raises
+        ------
+        WorldError
+            For a cell outside the grid or a label that is neither form.
+        """
+        if is_int(label):
+            return self.vertex_index(label)
+        if isinstance(label, tuple | list) and len(label) == 2:
+            return self.state(*label)
+        raise WorldError(
+            f"{label!r:.80} is not a state of the grid: expected a (row, col) pair of ints or "
+            f"a state index 0 <= s < {self.n_states}"
+        )
+
     def position(self, s: int) -> tuple[int, int]:
         """The ``(row, col)`` of state ``s``."""
         if not is_int(s) or not 0 <= s < self.n_states:
@@ -293,6 +353,9 @@ class GridWorld(ControllerGraph):
     def __repr__(self) -> str:
         goals = [self.position(int(g)) for g in self._goal_idx]
         extra = f", goals={goals}" if goals else ""
+        names = self.feature_names
+        if names != tuple(f"f{k}" for k in range(self.n_features)):
+            extra += f", feature_names={list(names)}"
         return (
             f"GridWorld(size={self._size}, n_features={self.n_features}, slip={self._slip}, "
             f"discount={self.discount}, seed={self._seed}{extra})"

@@ -356,3 +356,54 @@ def test_from_arrays_errors():
         ControllerGraph.from_arrays(P, F, terminal=[1])
     with pytest.raises(WorldError, match=r"`discount` must lie in \[0, 1\), got 1.5"):
         ControllerGraph.from_arrays(P, F, 1.5)
+
+
+# --- state and action labels --------------------------------------------------------------
+def _named_graph(**kwargs):
+    g = nx.DiGraph()
+    g.add_edge("home", "dock", action=0, features=[1.0, 0.0])
+    g.add_edge("home", "home", action=1, features=[0.0, 1.0])
+    g.add_edge("dock", "home", action=0, features=[0.0, 0.0])
+    return ControllerGraph(g, discount=0.9, **kwargs)
+
+
+def test_state_and_action_labels():
+    world = _named_graph(action_names=["go", "stay"])
+    assert world.state_labels == ["home", "dock"] and world.state_index("dock") == 1
+    assert world.action_names == ("go", "stay") and world.action_labels == ["go", "stay"]
+    assert world.action_index("stay") == 1
+    with pytest.raises(WorldError, match=r"'pier' is not a state label.*'home', 'dock'$"):
+        world.state_index("pier")
+    with pytest.raises(WorldError, match="'jump' is not an action label"):
+        world.action_index("jump")
+    with pytest.raises(WorldError, match=r"\[0\] is not a state label"):
+        world.state_index([0])  # unhashable
+    unnamed = _named_graph()
+    assert unnamed.action_names is None and unnamed.action_labels == [0, 1]
+    assert unnamed.action_index(1) == 1
+
+
+def test_state_labels_are_truncated_in_messages():
+    world = ControllerGraph.from_arrays(np.full((20, 1, 20), 1 / 20), np.ones((20, 1)), 0.9)
+    assert world.state_labels == list(range(20))
+    with pytest.raises(WorldError, match=r"0, 1, 2, 3, 4, 5, 6, 7, \.\.\. \(20 in all\)"):
+        world.state_index(20)
+
+
+@pytest.mark.parametrize("names", [["go"], ["go", "go"], ["go", ""], "go", ["go", 1]], ids=repr)
+def test_bad_action_names(names):
+    with pytest.raises(WorldError, match="`action_names` must be 2 distinct non-empty strings"):
+        _named_graph(action_names=names)
+    P = np.zeros((2, 2, 2))
+    P[:, :, 0] = 1.0
+    with pytest.raises(WorldError, match="`action_names` must be 2 distinct"):
+        ControllerGraph.from_arrays(P, np.ones((2, 1)), 0.9, action_names=names)
+
+
+def test_action_names_become_the_model_action_coords():
+    import pm_birl
+
+    world = _named_graph(action_names=["go", "stay"])
+    demos = pm_birl.Demonstrations([0, 1], [1, 0])
+    model = pm_birl.boltzmann_model(world, demos)
+    assert list(model.coords["action"]) == ["go", "stay"]

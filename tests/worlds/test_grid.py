@@ -250,3 +250,54 @@ def test_repr():
     assert repr(GridWorld(size=3, n_features=2, slip=0.1, seed=7)) == (
         "GridWorld(size=3, n_features=2, slip=0.1, discount=0.95, seed=7)"
     )
+
+
+# --- named features and labels ------------------------------------------------------------
+def test_feature_names_name_the_features_and_the_model_coords():
+    import pm_birl
+
+    names = ["water", "grass", "road"]
+    world = GridWorld(size=3, n_features=3, seed=0, feature_names=names)
+    assert world.feature_names == tuple(names)
+    assert list(world.features["feature"].values) == names
+    assert "feature_names=['water', 'grass', 'road']" in repr(world)
+    demos = pm_birl.demonstrate(world, [1.0, -1.0, 0.5], coverage=0.5, rng=0)
+    model = pm_birl.boltzmann_model(world, demos)
+    assert list(model.coords["feature"]) == names
+    assert list(model.coords["action"]) == list(GridWorld.ACTIONS)
+    # the same layout and arrays as the unnamed world
+    plain = GridWorld(size=3, n_features=3, seed=0)
+    assert np.array_equal(plain.cell_type, world.cell_type)
+    assert np.array_equal(plain.mdp.features, world.mdp.features)
+    assert "feature_names" not in repr(plain)
+
+
+@pytest.mark.parametrize(
+    ("names", "match"),
+    [
+        ("abc", "must be a sequence of 3 distinct strings"),
+        (["a", "b"], "has 2 names but `n_features` = 3"),
+        (["a", "b", "a"], r"must be distinct, but \['a'\] appear more than once"),
+        (["a", "", "c"], "must hold non-empty strings, got ''"),
+        (["a", 1, "c"], "must hold non-empty strings, got 1"),
+    ],
+)
+def test_bad_feature_names_are_named(names, match):
+    with pytest.raises(ParameterError, match=match):
+        GridWorld(size=3, n_features=3, feature_names=names)
+
+
+def test_grid_labels():
+    world = GridWorld(size=3, n_features=2, seed=0)
+    assert world.state_labels[5] == (1, 2) == world.position(5)
+    assert world.state_index((1, 2)) == 5 == world.state_index(5)
+    assert (
+        world.action_labels == list(GridWorld.ACTIONS) and world.action_names == GridWorld.ACTIONS
+    )
+    assert world.action_index("down") == 2
+    with pytest.raises(WorldError, match='`row` = 3 is outside the grid'):
+        world.state_index((3, 0))
+    with pytest.raises(WorldError, match="is not a state of the grid"):
+        world.state_index("a1")
+    with pytest.raises(WorldError, match="'jump' is not an action label.*'up', 'right'"):
+        world.action_index("jump")
