@@ -8,17 +8,23 @@ are in :mod:`pm_birl.data.rollouts`.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Hashable, Iterable, Sequence
 from dataclasses import dataclass
+from os import PathLike
+from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
 
 from pm_birl._validation import as_index_array, is_real
+from pm_birl.data.tables import table_arrays
 from pm_birl.data.validation import check_edges, check_pairs
 from pm_birl.errors import DemonstrationError, ParameterError
 from pm_birl.mdp import CompiledMDP
 from pm_birl.planning import as_mdp
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["Demonstrations", "check_trajectories"]
 
@@ -108,6 +114,186 @@ class Demonstrations:
         return cls(np.array(states, dtype=object if states else np.int64),
                    np.array(actions, dtype=object if actions else np.int64),
                    np.array(ids, dtype=np.int64))  # fmt: skip
+
+    @classmethod
+    def from_dataframe(
+        cls,
+        df: pd.DataFrame,
+        world,
+        *,
+        state: Hashable | tuple[Hashable, ...] = "state",
+        action: Hashable = "action",
+        trajectory: Hashable | None = None,
+        step: Hashable | None = None,
+        labels: str = "auto",
+    ) -> Demonstrations:
+        """Build from a table of steps, one row per ``(state, action)``, checked against ``world``.
+
+        Parameters
+        ----------
+        df : pandas.DataFrame
+            One row per demonstrated step; other columns are ignored.
+        world : world or CompiledMDP
+            The world the steps were taken in; its ``state_labels`` and
+            ``action_labels`` (when it has them) map labels to indices.
+        state : column name or tuple of column names, default "state"
+            The column of states: indices ``0 .. S-1`` or the world's state labels (a
+            :class:`~pm_birl.ControllerGraph`'s vertices, a
+            :class:`~pm_birl.GridWorld`'s ``(row, col)`` cells). A tuple of columns, e.g.
+            ``("row", "col")``, makes one label of each row's values.
+        action : column name, default "action"
+            The column of actions: slots ``0 .. A-1`` or the world's action labels (a
+            grid's ``"up"``, ``"right"``, ``"down"``, ``"left"``; a world's
+            ``action_names``).
+        trajectory : column name, optional
+            The trajectory (episode) of each row. Integer ids ``>= 0`` are kept; other ids
+            (strings, negative numbers) become ``0, 1, ...`` in their sorted order. Without
+            it, every row is its own trajectory, unless ``step`` is given (then all rows
+            are one trajectory).
+        step : column name, optional
+            The time step of each row within its trajectory: integers, consecutive within
+            a trajectory (from any first step, e.g. 0 or 1), each once. Without it, rows
+            keep their order within their trajectory.
+        labels : {"auto", "index", "label"}, default "auto"
+            How the state and action columns are read: ``"index"`` takes integers as
+            indices, ``"label"`` maps every value through the world's labels, ``"auto"``
+            maps a column whose every value is a label and takes a column of integers as
+            indices otherwise (for a world whose labels are the indices themselves, both
+            readings agree).
+
+        Returns
+        -------
+        Demonstrations
+            Pairs ordered by ``(trajectory, step)``, validated against ``world``
+            (:meth:`check`).
+
+        Raises
+        ------
+        DemonstrationError
+            Naming the column, the row (its index label) and the value: ``df`` is not a
+            DataFrame or has no rows, a column is missing (the columns are listed), a value
+            is missing, a label is unknown (the world's labels are listed, truncated), an
+            index is out of range, a step is not an integer, a trajectory repeats or skips
+            a step; then, from :meth:`check`, a pair that does not fit the world (a
+            terminal state, an unavailable action), named by trajectory and step.
+
+        Examples
+        --------
+        >>> import pandas as pd, pm_birl
+        >>> world = pm_birl.GridWorld(size=3, n_features=2, seed=0)
+        >>> df = pd.DataFrame({"episode": [0, 0, 1], "t": [0, 1, 0],
+        ...                    "row": [0, 0, 2], "col": [0, 1, 2],
+        ...                    "move": ["right", "down", "up"]})
+        >>> demos = pm_birl.Demonstrations.from_dataframe(
+        ...     df, world, state=("row", "col"), action="move", trajectory="episode", step="t")
+        >>> demos.states.tolist(), demos.actions.tolist(), demos.trajectory.tolist()
+        ([0, 1, 8], [1, 2, 0], [0, 0, 1])
+        """
+        mdp = as_mdp(world)
+        arrays = table_arrays(
+            df,
+            world,
+            mdp.n_states,
+            mdp.n_actions,
+            state=state,
+            action=action,
+            trajectory=trajectory,
+            step=step,
+            labels=labels,
+        )
+        demos = cls(arrays["states"], arrays["actions"], trajectory=arrays["trajectory"])
+        check_pairs(mdp, demos.states, demos.actions, steps=(demos.trajectory, arrays["step"]))
+        return demos._mark_valid(mdp, edges=False)
+
+    @classmethod
+    def from_csv(
+        cls,
+        path: str | PathLike,
+        world,
+        *,
+        state: Hashable | tuple[Hashable, ...] = "state",
+        action: Hashable = "action",
+        trajectory: Hashable | None = None,
+        step: Hashable | None = None,
+        labels: str = "auto",
+        read_csv: dict | None = None,
+    ) -> Demonstrations:
+        """Build from a CSV file of steps: :func:`pandas.read_csv`, then :meth:`from_dataframe`.
+
+        Parameters
+        ----------
+        path : str or path-like
+            The CSV file, with a header row naming the columns.
+        world, state, action, trajectory, step, labels
+            As in :meth:`from_dataframe`. Labels are read as CSV text, so a grid's cells
+            are best two columns, ``state=("row", "col")``.
+        read_csv : dict, optional
+            Keyword arguments of :func:`pandas.read_csv` (e.g. ``{"sep": ";"}``).
+
+        Returns
+        -------
+        Demonstrations
+
+        Raises
+        ------
+        DemonstrationError
+            If the file cannot be read as CSV (naming the path), or as in
+            :meth:`from_dataframe`.
+        """
+        import pandas as pd
+
+        try:
+            df = pd.read_csv(path, **(read_csv or {}))
+        except (OSError, ValueError, pd.errors.ParserError) as exc:
+            raise DemonstrationError(
+                f"`path` = {str(path)!r} cannot be read as CSV: {exc}"
+            ) from exc
+        return cls.from_dataframe(
+            df, world, state=state, action=action, trajectory=trajectory, step=step,
+            labels=labels,
+        )  # fmt: skip
+
+    def to_dataframe(self, world=None) -> pd.DataFrame:
+        """The pairs as a DataFrame with columns ``trajectory``, ``step``, ``state``, ``action``.
+
+        Parameters
+        ----------
+        world : world, optional
+            With a world that has ``state_labels`` / ``action_labels``, the ``state`` and
+            ``action`` columns hold its labels (checked against it first); without, the
+            indices.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``N`` rows in stored order; ``step`` is each pair's position in its trajectory.
+            ``Demonstrations.from_dataframe(d.to_dataframe(world), world,
+            trajectory="trajectory", step="step")`` gives the same pairs back.
+        """
+        import pandas as pd
+
+        order = np.argsort(self.trajectory, kind="stable")
+        t = self.trajectory[order]
+        step = np.empty(len(self), dtype=np.int64)
+        step[order] = np.arange(len(self)) - np.searchsorted(t, t, side="left")
+        states: Sequence = self.states
+        actions: Sequence = self.actions
+        if world is not None:
+            self.check(world)
+            for kind in ("state", "action"):
+                labels = getattr(world, f"{kind}_labels", None)
+                if labels is not None:
+                    values = np.empty(len(self), dtype=object)
+                    lab = list(labels)
+                    for n, idx in enumerate(self.states if kind == "state" else self.actions):
+                        values[n] = lab[idx]  # one by one: tuples must stay whole
+                    if kind == "state":
+                        states = values
+                    else:
+                        actions = values
+        return pd.DataFrame(
+            {"trajectory": self.trajectory, "step": step, "state": states, "action": actions}
+        )
 
     def __len__(self) -> int:
         return int(self.states.shape[0])
