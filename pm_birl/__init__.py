@@ -4,7 +4,8 @@ Build a world (:class:`GridWorld`, :class:`ControllerGraph`, or a robot-navigati
 controller graph from :func:`build_navigation_graph`), bring or draw demonstrations
 (:func:`demonstrate`) or preferences (:func:`rollouts`, :func:`rank_by_return`), build a
 model (:func:`boltzmann_model`, :func:`preference_model`, :func:`trajectory_model`) and fit
-it with ``pm.sample()`` or :func:`fit` (NUTS, :class:`PolicyWalk`, MAP, ADVI, :func:`avril`);
+it with ``pm.sample()`` or :func:`fit` (NUTS, :class:`PolicyWalk`, MAP, ADVI, :func:`avril`;
+:meth:`FitResult.save` and :func:`load` keep a result);
 the iterative trajectory-sample fit is :func:`fit_trajectory_birl`. Check the fit with
 :func:`diagnose` and :mod:`pm_birl.metrics`.
 
@@ -49,6 +50,7 @@ _LAZY_NAMES = {
     "Diagnosis": "pm_birl.diagnostics",
     "diagnose": "pm_birl.diagnostics",
     "FitResult": "pm_birl.fitting.result",
+    "load": "pm_birl.fitting.result",
     "fit": "pm_birl.fitting.fit",
     "PolicyWalk": "pm_birl.fitting.policy_walk",
     "avril": "pm_birl.fitting.avril",
@@ -95,7 +97,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from pm_birl.fitting.avril import avril
     from pm_birl.fitting.fit import fit
     from pm_birl.fitting.policy_walk import PolicyWalk
-    from pm_birl.fitting.result import FitResult
+    from pm_birl.fitting.result import FitResult, load
     from pm_birl.fitting.trajectory import TrajectoryFit, fit_trajectory_birl
     from pm_birl.likelihoods import boltzmann_model, preference_model, trajectory_model
     from pm_birl.likelihoods.swap import swap_data

@@ -1,7 +1,8 @@
 """Convergence diagnostics of a posterior sample, summarised into one pass/fail verdict.
 
 :func:`diagnose` takes the :class:`xarray.DataTree` that :func:`pymc.sample` returns
-(PyMC 6: groups ``posterior``, ``sample_stats``, ...) and reduces the ArviZ 1.x
+(PyMC 6: groups ``posterior``, ``sample_stats``, ...), or a :class:`~pm_birl.FitResult`
+(fresh or loaded), and reduces the ArviZ 1.x
 diagnostics (:func:`arviz_stats.rhat`, :func:`arviz_stats.ess`) over every element of the
 chosen variables to the worst values, the number of divergent transitions and the
 verdict ``ok``.
@@ -11,8 +12,8 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from collections.abc import Mapping, Sequence
+from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
 import arviz_stats as azs
@@ -114,6 +115,50 @@ class Diagnosis:
         out["failures"] = list(self.failures)
         return out
 
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Diagnosis:
+        """The diagnosis that :meth:`to_dict` wrote (None back to NaN, lists to tuples).
+
+        Parameters
+        ----------
+        d : mapping
+            The output of :meth:`to_dict`, e.g. read back from JSON; ``failures`` is
+            recomputed, not read.
+
+        Returns
+        -------
+        Diagnosis
+
+        Raises
+        ------
+        ParameterError
+            If ``d`` is not a mapping, lacks a required field or has an unknown one.
+        """
+        if not isinstance(d, Mapping):
+            raise ParameterError(f"`d` must be a mapping, got {type(d).__name__}")
+        known = {f.name: f for f in fields(cls)}
+        unknown = sorted(set(d) - set(known) - {"failures"})
+        if unknown:
+            raise ParameterError(f"`d` has unknown Diagnosis fields {unknown}")
+        required = [n for n, f in known.items() if f.default is MISSING]
+        missing = [n for n in required if n not in d]
+        if missing:
+            raise ParameterError(f"`d` lacks the Diagnosis fields {missing}")
+        kwargs: dict[str, Any] = {}
+        for name, value in d.items():
+            if name == "failures":
+                continue
+            if name in _FLOAT_FIELDS:
+                value = math.nan if value is None else float(value)
+            elif name == "var_names":
+                value = tuple(str(v) for v in value)
+            elif name in ("divergences", "n_chains", "n_draws", "n_constant"):
+                value = int(value)
+            elif name in ("ok", "has_divergence_stat"):
+                value = bool(value)
+            kwargs[name] = value
+        return cls(**kwargs)
+
     def __repr__(self) -> str:
         def row(label, value, worst, passed, rule):
             where = f"  at {worst}" if worst else ""
@@ -176,6 +221,12 @@ class Diagnosis:
     __str__ = __repr__
 
 
+#: The float fields of :class:`Diagnosis` (NaN is None in :meth:`Diagnosis.to_dict`).
+_FLOAT_FIELDS = frozenset(
+    {"rhat_max", "ess_bulk_min", "ess_tail_min", "rhat_threshold", "ess_threshold"}
+)
+
+
 def _fmt(x: float) -> str:
     if math.isnan(x):
         return "nan"
@@ -227,12 +278,24 @@ def _extreme(
     return (best, where) if where is not None else (math.nan, None)
 
 
+def _tree(idata: Any) -> xr.DataTree:
+    """The DataTree of a result: the tree itself, or the ``idata`` of a FitResult (or of
+    any holder, e.g. a TrajectoryFit). The same forms as
+    :func:`pm_birl.fitting.result.as_datatree`, which sits in a layer above this one."""
+    if isinstance(idata, xr.DataTree):
+        return idata
+    inner = getattr(idata, "idata", None)
+    if isinstance(inner, xr.DataTree):
+        return inner
+    got = type(idata).__module__ + "." + type(idata).__qualname__
+    raise ParameterError(
+        "`idata` must be a pm_birl.FitResult (from pm_birl.fit or pm_birl.load), an "
+        "xarray.DataTree with a 'posterior' group (from pymc.sample) or an object whose "
+        f"`.idata` is one; got {got}"
+    )
+
+
 def _posterior(idata, var_names) -> tuple[xr.Dataset, tuple[str, ...]]:
-    if not isinstance(idata, xr.DataTree):
-        raise ParameterError(
-            "`idata` must be an xarray.DataTree with a 'posterior' group, as returned by "
-            f"pymc.sample(), got {type(idata).__name__}"
-        )
     if "posterior" not in idata.children:
         raise ParameterError(
             f"`idata` has no 'posterior' group (groups: {sorted(idata.children)}); "
@@ -273,7 +336,7 @@ def _divergences(idata: xr.DataTree) -> tuple[int, bool]:
 
 
 def diagnose(
-    idata: xr.DataTree,
+    idata: Any,
     *,
     var_names: str | Sequence[str] | None = None,
     rhat_max: float = 1.01,
@@ -300,9 +363,10 @@ def diagnose(
 
     Parameters
     ----------
-    idata : xarray.DataTree
-        Result of :func:`pymc.sample` (or any DataTree with a ``posterior`` group whose
-        variables have dims ``("chain", "draw", ...)``).
+    idata : FitResult, xarray.DataTree, or an object with an ``idata`` DataTree
+        A :class:`~pm_birl.FitResult` (of :func:`pm_birl.fit` or :func:`pm_birl.load`),
+        the result of :func:`pymc.sample`, or any DataTree with a ``posterior`` group
+        whose variables have dims ``("chain", "draw", ...)``.
     var_names : str or sequence of str, optional
         Posterior variables to check; all of them by default (Deterministics included).
     rhat_max : float, default 1.01
@@ -319,7 +383,7 @@ def diagnose(
     Raises
     ------
     ParameterError
-        If ``idata`` is not a DataTree with a ``posterior`` group, a name in
+        If ``idata`` is not a result or DataTree with a ``posterior`` group, a name in
         ``var_names`` is not a posterior variable, a variable lacks the ``chain`` or
         ``draw`` dim, ``rhat_max`` is not a finite number > 0 or ``ess_min`` not a finite
         number >= 0.
@@ -333,6 +397,7 @@ def diagnose(
     """
     rhat_thr = check_positive("rhat_max", rhat_max)
     ess_thr = check_real("ess_min", ess_min, lower=0.0)
+    idata = _tree(idata)
     post, names = _posterior(idata, var_names)
 
     with warnings.catch_warnings():

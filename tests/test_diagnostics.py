@@ -13,6 +13,7 @@ import xarray as xr
 
 from pm_birl.diagnostics import TAIL_PROB, Diagnosis, diagnose
 from pm_birl.errors import ParameterError
+from pm_birl.fitting.result import FitResult, load
 
 
 @pytest.fixture(scope="module")
@@ -181,9 +182,40 @@ def test_repr_and_to_dict(idata):
         d.ok = True  # type: ignore[misc]
 
 
+def test_from_dict_inverts_to_dict_through_json(idata):
+    d = diagnose(idata)
+    assert Diagnosis.from_dict(json.loads(json.dumps(d.to_dict()))) == d
+    nan = diagnose(_tree(_good(n_chains=1, n_draws=50)))
+    assert math.isnan(nan.rhat_max)
+    back = Diagnosis.from_dict(json.loads(json.dumps(nan.to_dict(), allow_nan=False)))
+    assert math.isnan(back.rhat_max) and back.rhat_worst == nan.rhat_worst
+    assert dataclasses.replace(back, rhat_max=0.0) == dataclasses.replace(nan, rhat_max=0.0)
+    with pytest.raises(ParameterError, match=r"unknown Diagnosis fields \['bogus'\]"):
+        Diagnosis.from_dict({**d.to_dict(), "bogus": 1})
+    with pytest.raises(ParameterError, match=r"lacks the Diagnosis fields \['ok'\]"):
+        Diagnosis.from_dict({k: v for k, v in d.to_dict().items() if k != "ok"})
+    with pytest.raises(ParameterError, match="must be a mapping"):
+        Diagnosis.from_dict([1, 2])
+
+
+def test_diagnose_takes_a_fit_result_fresh_or_loaded(idata, tmp_path):
+    want = diagnose(idata)
+    fresh = FitResult(idata, want, "nuts", 1.0)
+    assert diagnose(fresh) == want
+    loaded = load(fresh.save(tmp_path / "fit.nc"))
+    assert diagnose(loaded) == want == loaded.diagnosis
+
+    class Holder:  # e.g. a TrajectoryFit or an ExperimentResult
+        pass
+
+    holder = Holder()
+    holder.idata = idata
+    assert diagnose(holder, var_names="w") == diagnose(idata, var_names="w")
+
+
 # --- bad inputs -----------------------------------------------------------------------
 def test_refuses_objects_without_posterior(idata):
-    with pytest.raises(ParameterError, match="must be an xarray.DataTree.*dict"):
+    with pytest.raises(ParameterError, match=r"`idata` must be .*DataTree.*got builtins\.dict"):
         diagnose({"w": np.zeros(3)})
     with pytest.raises(ParameterError, match="Dataset"):
         diagnose(idata["posterior"].to_dataset())

@@ -8,6 +8,7 @@ import xarray as xr
 
 from pm_birl import metrics
 from pm_birl.errors import ParameterError, WorldError
+from pm_birl.fitting.result import FitResult, load
 from pm_birl.mdp import CompiledMDP
 from pm_birl.metrics import (
     centred_cosine,
@@ -338,6 +339,58 @@ def test_posterior_metrics_from_datatree(world, w_true):
         posterior_metrics(world, w_true, bad_k, var_name="theta")
 
 
+def _result_forms(world, w_true, tmp_path, seed=8):
+    """The same posterior as every form a result comes in, and its flat draws."""
+    K = world.n_features
+    x = w_true + np.random.default_rng(seed).normal(scale=0.5, size=(2, 20, K))
+    post = xr.Dataset(
+        {"w": (("chain", "draw", "feature"), x)}, coords={"feature": list(world.feature_names)}
+    )
+    post.attrs["method"] = "nuts"
+    tree = xr.DataTree.from_dict({"posterior": post})
+    fresh = FitResult(tree, None, "nuts", 1.5)
+    loaded = load(fresh.save(tmp_path / "result.nc"))
+    holder = SimpleNamespace(idata=tree)  # e.g. a TrajectoryFit or an ExperimentResult
+    forms = {"datatree": tree, "fit_result": fresh, "loaded": loaded, "holder": holder}
+    return forms, x.reshape(-1, K)
+
+
+@pytest.mark.parametrize("form", ["datatree", "fit_result", "loaded", "holder"])
+def test_posterior_metrics_take_every_form_of_a_result(world, w_true, tmp_path, form):
+    forms, flat = _result_forms(world, w_true, tmp_path)
+    result = forms[form]
+    assert posterior_metrics(world, w_true, result) == posterior_metrics(world, w_true, flat)
+    pi = _dense_policy(world, w_true)
+    risk, want = (
+        metrics.policy_return_var(world, pi, result),
+        metrics.policy_return_var(world, pi, flat),
+    )
+    np.testing.assert_array_equal(risk.returns, want.returns)
+    evd = metrics.posterior_evd(world, w_true, result, n_draws=5)
+    np.testing.assert_array_equal(
+        evd.nevd, metrics.posterior_evd(world, w_true, flat, n_draws=5).nevd
+    )
+
+
+def test_posterior_metrics_refuse_a_non_result_by_its_type_in_one_short_line(world, w_true):
+    class Opaque:
+        def __repr__(self):
+            return "x" * 5000
+
+    with pytest.raises(ParameterError) as err:
+        posterior_metrics(world, w_true, Opaque())
+    assert "xxxx" not in str(err.value)  # the value's repr is never shown
+    with pytest.raises(ParameterError, match=r"FitResult.*Dataset \(a single group") as err:
+        metrics.posterior_evd(world, w_true, xr.Dataset())
+    assert len(str(err.value)) < 500
+    empty = FitResult(xr.DataTree(), None, "nuts", 1.0)
+    with pytest.raises(ParameterError, match="`draws_or_idata` has no 'posterior' group"):
+        posterior_metrics(world, w_true, empty)
+    not_a_tree = SimpleNamespace(idata={"posterior": 1})
+    with pytest.raises(ParameterError, match="`w_draws_or_idata` must be"):
+        metrics.policy_return_var(world, _dense_policy(world, w_true), not_a_tree)
+
+
 @pytest.mark.parametrize(
     ("draws", "match"),
     [
@@ -452,7 +505,7 @@ def test_policy_return_var_from_a_datatree_and_start_states(world, w_true):
         (np.full((2, 4), np.nan), {}, ParameterError, "finite"),
         ("no-posterior", {}, ParameterError, "no 'posterior' group"),
         ("no-w", {}, ParameterError, "no posterior variable 'w'"),
-        ("dataset", {}, ParameterError, "DataTree"),
+        ("dataset", {}, ParameterError, "DataTree.*single group"),
         ("bad-policy", {}, WorldError, "policy"),
     ],
 )

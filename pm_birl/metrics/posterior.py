@@ -1,9 +1,11 @@
 """Posterior-level metrics: the reward metrics at the posterior mean, the EVD of each draw's
 optimal policy, and the risk of a policy's return under the posterior (B-REX).
 
-Draws of ``w`` come as an array of shape ``(n_draws, K)`` or ``(chain, draw, K)``, or as a
-DataTree / Dataset / DataArray with ``w`` over dims ``(chain, draw, feature)``; chains are
-flattened chain-major.
+Draws of ``w`` come as an array of shape ``(n_draws, K)``, or as a fit result -- a
+:class:`~pm_birl.FitResult` (fresh from :func:`pm_birl.fit` or from :func:`pm_birl.load`),
+an :class:`xarray.DataTree` (:func:`pymc.sample`) or an object whose ``idata`` is one --
+whose ``posterior`` has ``w`` over dims ``(chain, draw, feature)``; chains are flattened
+chain-major (see :func:`pm_birl.fitting.result.as_datatree`).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import xarray as xr
 from pm_birl import planning
 from pm_birl._validation import as_finite_float_array, check_int, is_real
 from pm_birl.errors import ParameterError
+from pm_birl.fitting.result import ACCEPTED_RESULTS, FitResult, as_datatree
 from pm_birl.metrics.reward import (
     VALUE_RTOL,
     _evd_nevd,
@@ -30,6 +33,11 @@ __all__ = ["PolicyRisk", "PosteriorEVD", "policy_return_var", "posterior_evd", "
 
 
 # --- posterior summaries ----------------------------------------------------------------
+def _is_result(value) -> bool:
+    """A FitResult (a NamedTuple: never read it as an array) or another ``idata`` holder."""
+    return isinstance(value, FitResult) or isinstance(getattr(value, "idata", None), xr.DataTree)
+
+
 def _posterior_draws(
     draws_or_idata, var_name: str, n_features: int, *, arg: str = "draws_or_idata"
 ) -> np.ndarray:
@@ -37,12 +45,12 @@ def _posterior_draws(
 
     ``arg`` is the argument's name in the messages.
     """
-    if isinstance(draws_or_idata, xr.DataTree):
-        if "posterior" not in draws_or_idata.children:
-            raise ParameterError(
-                f"`{arg}` has no 'posterior' group (groups: {sorted(draws_or_idata.children)})"
-            )
-        post = draws_or_idata["posterior"].to_dataset()
+    if isinstance(draws_or_idata, xr.DataTree) or _is_result(draws_or_idata):
+        tree = as_datatree(draws_or_idata, arg=arg)
+        if "posterior" not in tree.children:
+            groups = sorted(tree.children)
+            raise ParameterError(f"`{arg}` has no 'posterior' group (groups: {groups})")
+        post = tree["posterior"].to_dataset()
         if var_name not in post.data_vars:
             raise ParameterError(
                 f"`var_name` = {var_name!r} is not a posterior variable; `{arg}` has no "
@@ -61,8 +69,15 @@ def _posterior_draws(
         draws = as_finite_float_array(f"posterior[{var_name!r}]", draws, error=ParameterError)
     elif isinstance(draws_or_idata, xr.Dataset | xr.DataArray):
         raise ParameterError(
-            f"`{arg}` must be an ndarray of shape (n_draws, K) or an xarray.DataTree "
-            f"with a 'posterior' group, got {type(draws_or_idata).__name__}"
+            f"`{arg}` must be an ndarray of shape (n_draws, K), or {ACCEPTED_RESULTS} with a "
+            f"'posterior' group; got an {type(draws_or_idata).__name__} (a single group: "
+            "pass the whole DataTree)"
+        )
+    elif not isinstance(draws_or_idata, np.ndarray | list | tuple):
+        got = type(draws_or_idata).__module__ + "." + type(draws_or_idata).__qualname__
+        raise ParameterError(
+            f"`{arg}` must be an ndarray of shape (n_draws, K), or {ACCEPTED_RESULTS} with a "
+            f"'posterior' group; got {got}"
         )
     else:
         draws = as_finite_float_array(arg, draws_or_idata, ndim=2, error=ParameterError)
@@ -90,10 +105,12 @@ def posterior_metrics(
     world : world or CompiledMDP
     w_true : array_like, shape (K,)
         True reward weights.
-    draws_or_idata : ndarray of shape (n_draws, K), or xarray.DataTree
-        Posterior draws of ``w``, or the result of :func:`pymc.sample` (a DataTree with a
-        ``"posterior"`` group whose variable ``var_name`` has dims
-        ``(chain, draw, feature)``; the feature dim may have any name).
+    draws_or_idata : ndarray of shape (n_draws, K), FitResult or xarray.DataTree
+        Posterior draws of ``w``, or a fit result: a :class:`~pm_birl.FitResult` (of
+        :func:`pm_birl.fit` or :func:`pm_birl.load`), the DataTree of :func:`pymc.sample`,
+        or an object whose ``idata`` is one, whose ``"posterior"`` group has the variable
+        ``var_name`` with dims ``(chain, draw, feature)`` (the feature dim may have any
+        name).
     var_name : str, default "w"
         Name of the weight variable in the posterior group.
     start_states : array_like of int, optional
@@ -182,9 +199,10 @@ def policy_return_var(
     policy : array_like
         Deterministic, shape ``(S,)`` of action slots, or stochastic, shape ``(S, A)`` of
         probabilities over the available actions.
-    w_draws_or_idata : ndarray of shape (n_draws, K), or xarray.DataTree
-        Posterior draws of ``w``, or a DataTree whose ``"posterior"`` group has ``w`` with
-        dims ``(chain, draw, feature)``. Compare policies under the same gauge as the
+    w_draws_or_idata : ndarray of shape (n_draws, K), FitResult or xarray.DataTree
+        Posterior draws of ``w``, or a fit result (a :class:`~pm_birl.FitResult`, fresh or
+        loaded, or a DataTree) whose ``"posterior"`` group has ``w`` with dims
+        ``(chain, draw, feature)``. Compare policies under the same gauge as the
         fit (with ``normalize="unit"``, the returns are those of unit-norm rewards).
     alpha : float, default 0.05
         Quantile level in ``(0, 1)``.
@@ -280,7 +298,7 @@ def posterior_evd(
     ----------
     world : world or CompiledMDP
     w_true : array_like, shape (K,)
-    draws_or_idata : ndarray of shape (n_draws, K), or xarray.DataTree
+    draws_or_idata : ndarray of shape (n_draws, K), FitResult or xarray.DataTree
         As in :func:`posterior_metrics`.
     var_name : str, default "w"
     n_draws : int or None, default 200
