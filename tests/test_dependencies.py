@@ -30,6 +30,22 @@ def _declared() -> set[str]:
     }
 
 
+#: Extras whose distributions pm_birl imports lazily, only when asked (not the dev tools).
+RUNTIME_EXTRAS = ("gym",)
+
+
+def _optional() -> set[str]:
+    """Distributions declared in :data:`RUNTIME_EXTRAS` (imported lazily, may be absent)."""
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"].get(
+        "optional-dependencies", {}
+    )
+    return {
+        _canonical(re.split(r"[\s<>=!~;\[(]", req, maxsplit=1)[0])
+        for name in RUNTIME_EXTRAS
+        for req in extras.get(name, [])
+    }
+
+
 def _third_party_imports() -> dict[str, set[str]]:
     """Top-level module -> files of pm_birl that import it (stdlib and pm_birl left out)."""
     found: dict[str, set[str]] = {}
@@ -56,9 +72,12 @@ def test_the_walk_finds_the_core_imports():
 def test_every_imported_distribution_is_declared():
     distributions = packages_distributions()
     declared = _declared()
+    optional = _optional()
     missing = {}
     for module, files in _third_party_imports().items():
         dists = distributions.get(module)
+        if _canonical(module) in optional:  # an extra: declared there, maybe not installed
+            continue
         assert dists, f"{module} (imported by {sorted(files)}) is not installed"
         if not any(_canonical(d) in declared for d in dists):
             missing[module] = (dists, sorted(files))
@@ -68,3 +87,8 @@ def test_every_imported_distribution_is_declared():
 def test_canonical_names():
     assert _canonical("tomli_w") == _canonical("tomli-w") == "tomli-w"
     assert _canonical("arviz_stats") == "arviz-stats"
+
+
+def test_the_lazy_gymnasium_import_is_declared_as_the_gym_extra():
+    assert "gymnasium" in _third_party_imports()  # ControllerGraph.from_gymnasium(env_id)
+    assert "gymnasium" in _optional() and "gymnasium" not in _declared()
