@@ -321,6 +321,9 @@ class NavigationGraph:
     def plot(self, ax: Axes | None = None, policy=None) -> Axes:
         """Draw the vertices (with headings), every edge's trajectory, start, goal and a policy.
 
+        :func:`pm_birl.worlds.navigation.plotting.plot_graph`, with its legend (one entry
+        per kind drawn).
+
         Parameters
         ----------
         ax : matplotlib Axes, optional
@@ -332,45 +335,9 @@ class NavigationGraph:
         -------
         Axes
         """
-        if ax is None:
-            import matplotlib.pyplot as plt
+        from pm_birl.worlds.navigation.plotting import plot_graph
 
-            _, ax = plt.subplots(figsize=(6, 6))
-        from matplotlib.collections import LineCollection
-        from matplotlib.patches import Circle, Rectangle
-
-        from pm_birl.worlds.navigation.plotting import plot_scene
-        from pm_birl.worlds.navigation.scene import Scene
-
-        width, height = (float(v) for v in self.scene.area)
-        if isinstance(self.scene, Scene):
-            plot_scene(self.scene, ax=ax, personal_space=False)
-        else:
-            ax.add_patch(Rectangle((0, 0), width, height, fill=False, color="k", lw=1))
-            goal = self._poses[self.goal_vertex]
-            ax.add_patch(
-                Circle(goal[:2], float(self.scene.goal_radius), color="C2", alpha=0.4, zorder=2)
-            )
-        segs = [traj[:, :2] for traj in self._trajectories.values()]
-        ax.add_collection(LineCollection(segs, colors="0.6", linewidths=0.4, zorder=1))
-        P = self._poses
-        live = np.arange(self.n_states) != self.goal_vertex
-        ax.quiver(
-            P[live, 0], P[live, 1], np.cos(P[live, 2]), np.sin(P[live, 2]),
-            angles="xy", scale_units="xy", scale=4.0, width=0.004, color="C0", zorder=2,
-        )  # fmt: skip
-        ax.plot(P[live, 0], P[live, 1], ".", color="C0", ms=3, zorder=2)
-        st = P[self.start_vertex]
-        ax.plot(st[0], st[1], "s", color="C3", ms=7, zorder=3, label="start")
-        if policy is not None:
-            path = self.path(policy)
-            ax.plot(path[:, 0], path[:, 1], "-", color="C3", lw=2, zorder=3, label="policy")
-        ax.set_xlim(0, width)
-        ax.set_ylim(0, height)
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        return ax
+        return plot_graph(self, ax, policy=policy)
 
     def __repr__(self) -> str:
         return (
