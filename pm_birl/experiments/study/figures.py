@@ -10,7 +10,7 @@ absent (or a scalar coordinate after ``results.sel(axis=value)``). The figures a
   reward per iteration, ``n_features`` across, ``coverage`` down (100% at the top), one
   line per method (median over replicates) with a band of quantiles over replicates;
 * :func:`plot_reward_heatmaps`: the survey's figure 2, the true reward and each method's
-  posterior-mean reward as ``size x size`` heatmaps, one colour scale per row;
+  posterior-mean reward as ``size x size`` heatmaps, one symmetric colour scale per row;
 * :func:`plot_nevd_coverage`: normalised EVD against coverage, one panel per
   ``n_features``, one line per method with a band over replicates;
 
@@ -451,9 +451,10 @@ def plot_reward_heatmaps(
     method and replicate that remain after ``selection``; by default every
     ``(n_features, coverage)`` pair), one column for the truth and one per method, each a
     ``size x size`` heatmap of the per-state reward (row-major grid states, row 0 at the
-    top). All heatmaps of a row share ONE colour scale, from the minimum to the maximum of
-    the row's truth and estimates, with one colorbar: separate scales would make truth and
-    estimate look alike when they span -1..1 and -1.6..1.6.
+    top). All heatmaps of a row share ONE symmetric colour scale ``[-m, m]``, ``m`` the
+    largest ``|reward|`` of the row's truth and estimates (0 in the middle of the map), with
+    one colorbar: separate scales would make truth and estimate look alike when they span
+    -1..1 and -1.6..1.6.
 
     Parameters
     ----------
@@ -533,7 +534,10 @@ def plot_reward_heatmaps(
             mean[m] if status[m] == "ok" else np.full(n, np.nan) for m in range(len(methods))
         ]
         finite = np.concatenate([g[np.isfinite(g)] for g in grids])
-        norm = Normalize(float(finite.min()), float(finite.max())) if finite.size else None
+        norm = None
+        if finite.size:
+            top = float(np.abs(finite).max()) or 1.0  # all zero: any scale around 0
+            norm = Normalize(-top, top)
         image = None
         for j, grid in enumerate(grids):
             ax = axs[i, j]

@@ -257,12 +257,15 @@ def test_heatmaps_have_a_row_per_configuration_and_one_colour_scale_per_row(resu
         means = task["reward_mean"].values  # (method, state)
         every = np.concatenate([truth, means.ravel()])
         images = [ax.images[0] for ax in row]
+        m = np.abs(every).max()
         for im in images:
-            assert im.get_clim() == (every.min(), every.max())
+            assert im.get_clim() == (-m, m)  # symmetric, covering truth and estimates
         assert len({id(im.norm) for im in images}) == 1  # one shared scale
         np.testing.assert_array_equal(images[0].get_array(), truth.reshape(3, 3))
         np.testing.assert_array_equal(images[2].get_array(), means[1].reshape(3, 3))
         assert sum(im.colorbar is not None for im in images) == 1
+        (bar,) = [im.colorbar for im in images if im.colorbar is not None]
+        assert bar.ax.get_ylabel() == "reward" and bar.ax.get_ylim() == (-m, m)
     assert "replicate 1" in fig.get_suptitle()
 
 
@@ -279,7 +282,7 @@ def test_heatmaps_leave_failed_panels_blank_and_scale_on_what_is_drawn(results):
             task["reward_mean"].sel(dict(method="birl")),
         ]
     )
-    assert truth.images[0].get_clim() == (drawn.min(), drawn.max())
+    assert truth.images[0].get_clim() == (-np.abs(drawn).max(), np.abs(drawn).max())
     assert "1 of 2 tasks skipped" in fig.get_suptitle()
     # the truth is read from a task that recorded it, even when the first method failed
     worse = fail(results, method="birl", n_features=4, coverage=1.0, replicate=0)
@@ -322,6 +325,32 @@ def test_heatmaps_of_grids_of_several_sizes():
     del no_size.attrs["size"]  # the side is read from the finite true rewards
     (truth, _) = _panels(plot_reward_heatmaps(no_size))
     assert truth.images[0].get_array().shape == (3, 3)
+
+
+def test_heatmaps_of_an_all_zero_row_keep_a_scale_around_zero():
+    results = make_results({"method": ["birl"]}, size=2)
+    results["reward_true"][:] = 0.0
+    results["reward_mean"][:] = 0.0
+    truth, birl = _panels(plot_reward_heatmaps(results))
+    assert truth.images[0].get_clim() == birl.images[0].get_clim() == (-1.0, 1.0)
+
+
+def test_line_figures_label_their_axes_and_list_each_method_once(results):
+    broken = fail(results, method="avril")  # every avril task failed: "(no run)"
+    for fig, xlabel, ylabel in (
+        (plot_distance(broken), "iteration", "distance to the true reward"),
+        (plot_nevd_coverage(broken), "state coverage", "normalised EVD"),
+    ):
+        fig.canvas.draw()
+        (legend,) = fig.legends
+        labels = [t.get_text() for t in legend.get_texts()]
+        assert labels == ["birl", "avril (no run)"]
+        assert legend.get_title().get_text() == "method"
+        panels = _panels(fig)
+        assert {ax.get_xlabel() for ax in panels if ax.get_xlabel()} == {xlabel}
+        assert {ax.get_ylabel() for ax in panels if ax.get_ylabel()} == {ylabel}
+    ticks = [t.get_text() for t in _panels(plot_nevd_coverage(results))[0].get_xticklabels()]
+    assert ticks == ["25%", "100%"]
 
 
 # -- NEVD against coverage ---------------------------------------------------------------
