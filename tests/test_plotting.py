@@ -364,3 +364,40 @@ def test_non_grid_worlds_raise_type_error():
     ):
         with pytest.raises(TypeError, match="must be a GridWorld.*got ControllerGraph"):
             call()
+
+
+# -- a real fit, fresh and loaded ----------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_every_result_plot_takes_a_real_fit_fresh_and_loaded(tmp_path):
+    import pymc as pm
+
+    import pm_birl
+
+    world = GridWorld(size=4, n_features=3, slip=0.1, seed=2, goals=[(3, 3)])
+    w_true = np.array([1.0, -1.0, 0.5])
+    demos = pm_birl.demonstrate(world, w_true, n_trajectories=4, horizon=6, rng=0)
+    model = pm_birl.boltzmann_model(world, demos, beta=5.0)
+    fit = pm_birl.fit(model, method="advi", random_seed=0, n=300, n_draws=40)
+    pm.sample_posterior_predictive(
+        fit.idata, model=model, random_seed=1, progressbar=False, extend_inferencedata=True
+    )
+    loaded = pm_birl.load(fit.save(tmp_path / "fit.nc"))
+    cells = {world.position(int(s)) for s in np.unique(demos.states)}
+    names = list(world.ACTIONS)
+    for result in (fit, loaded):
+        fig = plot_reward_posterior(world, result, w_true=w_true)
+        panels = _reward_panels(fig)
+        assert panels[0].images[0].norm is panels[1].images[0].norm
+        for ax in panels:
+            assert _demonstrated_cells(ax) == cells
+        ax = plot_action_rootogram(result)  # names from the model's action coord
+        ax.figure.canvas.draw()
+        assert _tick_labels(ax.xaxis) == names
+        observed = np.sqrt(np.bincount(demos.actions, minlength=4))
+        np.testing.assert_allclose([b.get_height() for b in ax.patches], observed)
+        ax = plot_weight_posterior(result, w_true=w_true)
+        ax.figure.canvas.draw()
+        assert _tick_labels(ax.xaxis) == list(world.feature_names)
+        plt.close("all")
