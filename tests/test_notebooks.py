@@ -154,7 +154,25 @@ assert list(power.columns) == ["none", "double_beta", "no_likelihood"]
 _result.update(verdict=result.verdict, loglik_pit_prior=_ll,
                p_holm_min={k: float(power[k].min()) for k in power.columns})
 """,
+    "06_your_own_data.ipynb": """
+import xarray as _xr
+assert isinstance(result.idata, _xr.DataTree) and result.method == "nuts"
+assert result.idata["posterior"].sizes["chain"] == CHAINS
+assert list(result.idata["posterior"]["feature"].values) == ["frozen", "hole", "goal"]
+assert world.n_states == 16 and world.goals == [5, 7, 11, 12, 15]
+assert len(demos) == len(df) and demos.n_trajectories == EPISODES
+# measured at SMALL_SIZES: centred cosine 1.000, the learned greedy policy equals the true
+# reward's in every live cell; unrelated weights score a cosine near 0
+assert results["cosine"] > 0.9, results
+assert results["agreement"] > 0.8, results
+assert len(model.coords["demo"]) == len(half) < len(demos)  # swapped, kept after the refusal
+_result.update(cosine=float(results["cosine"]), agreement=float(results["agreement"]),
+               n_pairs=int(results["n_pairs"]))
+""",
 }
+
+#: Notebooks that need an optional extra: file name -> module to import or skip.
+_OPTIONAL = {"06_your_own_data.ipynb": "gymnasium"}
 
 
 def _check_cell(name: str) -> str:
@@ -199,6 +217,8 @@ def test_notebook_is_stored_from_one_clean_run(path):
 def test_notebook_executes(path, tmp_path, monkeypatch):
     # Some jupyter_core versions warn (DeprecationWarning, an error under this suite's
     # filterwarnings) unless the platformdirs paths are opted in before jupyter is imported.
+    if path.name in _OPTIONAL:
+        pytest.importorskip(_OPTIONAL[path.name])
     monkeypatch.setenv("JUPYTER_PLATFORM_DIRS", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")
     for key, value in SMALL_SIZES.items():

@@ -81,7 +81,7 @@ def _values(df: pd.DataFrame, arg: str, column) -> np.ndarray:
         if null.any():
             i = int(np.flatnonzero(null)[0])
             raise DemonstrationError(
-                f"column {name!r} (`{arg}`) is missing a value at row {df.index[i]!r}; every "
+                f"column {name!r} (`{arg}`) is missing a value at row {_py(df.index[i])!r}; every "
                 "row needs a value"
             )
     if len(names) == 1:
@@ -152,7 +152,7 @@ def _map_column(
             v = values[unknown]
             also = "" if mode == "label" else f", or {kind} indices 0 <= {kind} < {n}"
             raise DemonstrationError(
-                f"{where}: {_py(v)!r} at row {df.index[unknown]!r} is not "
+                f"{where}: {_py(v)!r} at row {_py(df.index[unknown])!r} is not "
                 f"{_article(kind)} label of the world; its {kind} labels are "
                 f"{_listing(labels)}{also}"
             )
@@ -164,7 +164,7 @@ def _map_column(
     if ints is None:
         bad = next(i for i, v in enumerate(values) if not _integral(v))
         raise DemonstrationError(
-            f"{where}: {_py(values[bad])!r} at row {df.index[bad]!r} is not {_article(kind)} "
+            f"{where}: {_py(values[bad])!r} at row {_py(df.index[bad])!r} is not {_article(kind)} "
             f"index "
             f"(expected integers 0 <= {kind} < {n})"
         )
@@ -172,7 +172,7 @@ def _map_column(
     if out_of_range.any():
         i = int(np.flatnonzero(out_of_range)[0])
         raise DemonstrationError(
-            f"{where}: {kind} index {int(ints[i])} at row {df.index[i]!r} is out of range "
+            f"{where}: {kind} index {int(ints[i])} at row {_py(df.index[i])!r} is out of range "
             f"(expected 0 <= {kind} < {n})"
         )
     return ints
@@ -197,8 +197,8 @@ def _steps(df: pd.DataFrame, column) -> np.ndarray:
     if ints is None:
         bad = next(i for i, v in enumerate(values) if not _integral(v))
         raise DemonstrationError(
-            f"column {column!r} (`step`): {_py(values[bad])!r} at row {df.index[bad]!r} is not an "
-            "integer step"
+            f"column {column!r} (`step`): {_py(values[bad])!r} at row {_py(df.index[bad])!r} "
+            "is not an integer step"
         )
     return ints
 
@@ -214,17 +214,17 @@ def _check_steps(
     if dup.size:
         j = int(dup[0])
         raise DemonstrationError(
-            f"column {column!r} (`step`): trajectory {_py(raw[order[j]])!r} has step {int(st[j])} "
-            f"twice (rows {df.index[order[j]]!r} and {df.index[order[j + 1]]!r}); each step of "
-            "a trajectory must appear once"
+            f"column {column!r} (`step`): trajectory {_py(raw[order[j]])!r} has step "
+            f"{int(st[j])} twice (rows {_py(df.index[order[j]])!r} and "
+            f"{_py(df.index[order[j + 1]])!r}); each step of a trajectory must appear once"
         )
     holes = np.flatnonzero(same & (gap != 1))
     if holes.size:
         j = int(holes[0])
         raise DemonstrationError(
             f"column {column!r} (`step`): trajectory {_py(raw[order[j]])!r} jumps from step "
-            f"{int(st[j])} to step {int(st[j + 1])} (rows {df.index[order[j]]!r} and "
-            f"{df.index[order[j + 1]]!r}); the steps of a trajectory must be consecutive "
+            f"{int(st[j])} to step {int(st[j + 1])} (rows {_py(df.index[order[j]])!r} and "
+            f"{_py(df.index[order[j + 1]])!r}); the steps of a trajectory must be consecutive "
             "integers"
         )
 

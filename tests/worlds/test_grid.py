@@ -295,7 +295,7 @@ def test_grid_labels():
         world.action_labels == list(GridWorld.ACTIONS) and world.action_names == GridWorld.ACTIONS
     )
     assert world.action_index("down") == 2
-    with pytest.raises(WorldError, match='`row` = 3 is outside the grid'):
+    with pytest.raises(WorldError, match="`row` = 3 is outside the grid"):
         world.state_index((3, 0))
     with pytest.raises(WorldError, match="is not a state of the grid"):
         world.state_index("a1")
