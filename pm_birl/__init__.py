@@ -52,6 +52,7 @@ _LAZY_NAMES = {
     "FitResult": "pm_birl.fitting.result",
     "load": "pm_birl.fitting.result",
     "fit": "pm_birl.fitting.fit",
+    "compile_nutpie": "pm_birl.fitting.compile_nutpie",
     "PolicyWalk": "pm_birl.fitting.policy_walk",
     "avril": "pm_birl.fitting.avril",
     "TrajectoryFit": "pm_birl.fitting.trajectory",
@@ -95,6 +96,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from pm_birl.data.rollouts import demonstrate, rollouts
     from pm_birl.diagnostics import Diagnosis, diagnose
     from pm_birl.fitting.avril import avril
+    from pm_birl.fitting.compile_nutpie import compile_nutpie
     from pm_birl.fitting.fit import fit
     from pm_birl.fitting.policy_walk import PolicyWalk
     from pm_birl.fitting.result import FitResult, load

@@ -96,8 +96,15 @@ def fit(
         ``"avril"`` needs a Boltzmann model and ``"policy_walk"`` a Boltzmann or
         trajectory-sample model (they read its :class:`~pm_birl.likelihoods.spec.ModelSpec`).
     method : {"nuts", "policy_walk", "map", "advi", "avril"}, default "nuts"
-        * ``"nuts"``: :func:`pymc.sample` with ``nuts_sampler="nutpie"`` (unless given)
-          and PyMC's own convergence checks off; ``kwargs`` go to ``pm.sample``.
+        * ``"nuts"``: nutpie on :func:`~pm_birl.fitting.compile_nutpie.compile_nutpie`'s
+          disk-cached compile (about a second after the first compile of a graph, in any
+          process), with the seed ``pm.sample`` would give nutpie, so the draws equal
+          ``pm.sample(..., nuts_sampler="nutpie")``'s. It takes ``draws``, ``tune``,
+          ``chains``, ``cores``, ``nuts`` (a dict of nutpie settings), ``target_accept``,
+          ``var_names``, ``initvals`` and ``discard_tuned_samples``; defaults 4 chains x
+          (1000 + 1000) and ``nuts={"adaptation": "low_rank"}``
+          (:data:`~pm_birl.fitting.mcmc.NUTS_DEFAULTS`). Another ``nuts_sampler``
+          (``"pymc"``, ...) goes to :func:`pymc.sample` with ``kwargs`` as they are.
         * ``"policy_walk"``: ``pm.sample(step=PolicyWalk(...))``; the keywords of
           :class:`~pm_birl.fitting.policy_walk.PolicyWalk` in ``kwargs`` (``delta``,
           ``rmax``, ``n_steps``, ...) go to it, the rest to ``pm.sample``.
@@ -133,8 +140,8 @@ def fit(
         For an unknown ``method`` (the valid ones are listed), a ``model`` that is not a
         ``pm.Model``, a model without the weight variable ``w``, for ``"nuts"`` and
         ``"policy_walk"`` a ``draws``, ``chains`` or ``cores`` that is not an int >= 1 or
-        a ``tune`` that is not an int >= 0 (checked before compiling), and the methods'
-        own input errors.
+        a ``tune`` that is not an int >= 0, for ``"nuts"`` with nutpie a keyword it does
+        not take (all checked before compiling), and the methods' own input errors.
     """
     method = _check_method(method)
     if not isinstance(model, pm.Model):

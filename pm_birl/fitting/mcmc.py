@@ -1,24 +1,116 @@
-"""The MCMC methods of :func:`pm_birl.fit`, both through :func:`pymc.sample`: NUTS (nutpie by
-default) and :class:`~pm_birl.fitting.policy_walk.PolicyWalk`."""
+"""The MCMC methods of :func:`pm_birl.fit`: NUTS (nutpie, compiled through
+:func:`~pm_birl.fitting.compile_nutpie.compile_nutpie`, or any sampler of :func:`pymc.sample`)
+and :class:`~pm_birl.fitting.policy_walk.PolicyWalk` (through :func:`pymc.sample`)."""
 
 from __future__ import annotations
 
 import inspect
+import time
 
 import pymc as pm
 import xarray as xr
 
-__all__ = ["fit_nuts", "fit_policy_walk"]
+from pm_birl.errors import ParameterError
+
+__all__ = ["NUTS_DEFAULTS", "NUTS_OPTIONS", "fit_nuts", "fit_policy_walk"]
+
+#: The defaults of ``fit(method="nuts")``: 4 chains (R-hat needs several), and the low-rank
+#: mass matrix, which the one-hot and correlated features of these models need (the
+#: diagonal one adapts poorly to a posterior that is flat along the constant direction).
+NUTS_DEFAULTS = {"draws": 1000, "tune": 1000, "chains": 4, "adaptation": "low_rank"}
+
+#: The keywords ``fit(method="nuts")`` takes with nutpie (the default ``nuts_sampler``):
+#: ``nuts`` is a dict of nutpie settings (``adaptation``, ``target_accept``, ``maxdepth``,
+#: ...), as for ``pm.sample(nuts={...})``.
+NUTS_OPTIONS = (
+    "draws",
+    "tune",
+    "chains",
+    "cores",
+    "nuts",
+    "target_accept",
+    "var_names",
+    "initvals",
+    "discard_tuned_samples",
+    "compute_convergence_checks",
+    "nuts_sampler",
+)
+
+
+def _check_options(kwargs: dict) -> None:
+    unknown = sorted(set(kwargs) - set(NUTS_OPTIONS))
+    if unknown:
+        raise ParameterError(
+            f"fit(method='nuts') got unknown keyword(s) {unknown}; it takes {list(NUTS_OPTIONS)} "
+            "(nutpie settings go in nuts={...}; pass nuts_sampler='pymc' for pm.sample's own "
+            "keywords)"
+        )
+    nuts = kwargs.get("nuts", {})
+    if not isinstance(nuts, dict):
+        raise ParameterError(f"`nuts` must be a dict of nutpie settings, got {nuts!r}")
+    initvals = kwargs.get("initvals")
+    if initvals is not None and not isinstance(initvals, dict):
+        raise ParameterError(
+            f"`initvals` must be one dict of initial values for every chain, got "
+            f"{type(initvals).__name__}"
+        )
+
+
+def _nutpie_seed(random_seed, chains: int) -> int:
+    """The seed ``pm.sample`` hands nutpie for ``random_seed``, so both draw alike."""
+    from pymc.util import get_random_generator
+
+    rngs = get_random_generator(random_seed).spawn(chains)
+    return int(rngs[0].integers(2**30))
 
 
 def fit_nuts(model: pm.Model, random_seed, progressbar: bool, kwargs: dict) -> xr.DataTree:
-    """``pm.sample`` with ``nuts_sampler="nutpie"`` and the convergence checks off (unless given).
+    """NUTS: nutpie on :func:`compile_nutpie`'s disk-cached compile, or ``pm.sample``.
 
-    ``kwargs`` (a private copy) go to :func:`pymc.sample`.
+    With ``nuts_sampler`` unset or ``"nutpie"`` the model is compiled by
+    :func:`~pm_birl.fitting.compile_nutpie.compile_nutpie` (about a second after the first
+    compile of a graph, in any process) and sampled by :func:`nutpie.sample` with the seed
+    ``pm.sample`` would give it, so the draws equal ``pm.sample(..., nuts_sampler="nutpie")``'s
+    for the same ``random_seed`` (tested); only the keywords of :data:`NUTS_OPTIONS` are
+    taken, checked before compiling. Any other ``nuts_sampler`` goes to :func:`pymc.sample`
+    with ``kwargs`` as they are. Defaults: :data:`NUTS_DEFAULTS`.
     """
-    kwargs.setdefault("nuts_sampler", "nutpie")
-    kwargs.setdefault("compute_convergence_checks", False)
-    return pm.sample(model=model, random_seed=random_seed, progressbar=progressbar, **kwargs)
+    sampler = kwargs.get("nuts_sampler", "nutpie")
+    if sampler != "nutpie":
+        kwargs.setdefault("compute_convergence_checks", False)
+        kwargs.setdefault("chains", NUTS_DEFAULTS["chains"])
+        return pm.sample(model=model, random_seed=random_seed, progressbar=progressbar, **kwargs)
+    _check_options(kwargs)
+    import nutpie
+    from pymc.backends.arviz import patch_nutpie_idata
+
+    from pm_birl.fitting.compile_nutpie import compile_nutpie
+
+    draws = kwargs.get("draws", NUTS_DEFAULTS["draws"])
+    tune = max(kwargs.get("tune", NUTS_DEFAULTS["tune"]), 1)  # nuts-rs needs one tuning step
+    chains = kwargs.get("chains", NUTS_DEFAULTS["chains"])
+    settings = {"adaptation": NUTS_DEFAULTS["adaptation"], **kwargs.get("nuts", {})}
+    if "target_accept" in kwargs:
+        settings["target_accept"] = kwargs["target_accept"]
+    if "max_treedepth" in settings:
+        settings["maxdepth"] = settings.pop("max_treedepth")
+    compiled = compile_nutpie(
+        model, var_names=kwargs.get("var_names"), initial_points=kwargs.get("initvals")
+    )
+    start = time.time()
+    idata = nutpie.sample(
+        compiled,
+        draws=draws,
+        tune=tune,
+        chains=chains,
+        cores=kwargs.get("cores"),
+        seed=_nutpie_seed(random_seed, chains),
+        save_warmup=not kwargs.get("discard_tuned_samples", True),
+        progress_bar=progressbar,
+        **settings,
+    )
+    patch_nutpie_idata(idata, model, sampling_time=time.time() - start)
+    return idata
 
 
 def fit_policy_walk(model: pm.Model, random_seed, progressbar: bool, kwargs: dict) -> xr.DataTree:

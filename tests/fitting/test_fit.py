@@ -115,13 +115,41 @@ def test_avril_through_fit_reads_data_set_on_a_cloned_model(world, model):
     np.testing.assert_array_equal(model["demo_state"].get_value(), original.states)
 
 
-@pytest.mark.slow  # nutpie compiles the model afresh in each process: about 30 s here
-def test_nuts_is_diagnosed(world, model):
+def test_nuts_is_diagnosed_and_draws_as_pm_sample(world, model, sample_kw):
+    """fit(method="nuts") compiles through compile_nutpie (cached on disk) and samples with
+    the seed pm.sample gives nutpie: the same draws as pm.sample for the same seed."""
     res = fit(model, random_seed=3, draws=200, tune=200, chains=2, cores=1)
     _check_form(res, "nuts", (2, 200), world)
     assert isinstance(res.diagnosis, Diagnosis) and res.diagnosis.var_names == ("w",)
     assert res.diagnosis.has_divergence_stat
     assert not res.point_estimate
+    idata = pm.sample(
+        200, tune=200, chains=2, cores=1, model=model, random_seed=3, nuts_sampler="nutpie",
+        nuts={"adaptation": "low_rank"}, **sample_kw,
+    )  # fmt: skip
+    np.testing.assert_array_equal(
+        res.idata["posterior"]["w"].values, idata["posterior"]["w"].values
+    )
+    assert sorted(res.idata.children) == sorted([*idata.children, "log_likelihood"])
+
+
+def test_nuts_defaults_are_four_chains_and_the_low_rank_mass_matrix():
+    from pm_birl.fitting.mcmc import NUTS_DEFAULTS
+
+    assert NUTS_DEFAULTS["chains"] == 4 and NUTS_DEFAULTS["adaptation"] == "low_rank"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"n_init": 5}, r"unknown keyword\(s\) \['n_init'\]"),
+        ({"nuts": "low_rank"}, "`nuts` must be a dict"),
+        ({"initvals": [{"w": 0}]}, "`initvals` must be one dict"),
+    ],
+)
+def test_nuts_refuses_unknown_keywords_before_compiling(model, no_compilation, kwargs, match):
+    with pytest.raises(ParameterError, match=match):
+        fit(model, **kwargs)
 
 
 def test_policy_walk_dispatch_splits_step_and_sample_kwargs(world):

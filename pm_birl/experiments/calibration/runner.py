@@ -57,6 +57,7 @@ from pm_birl.experiments.calibration.simulate import (
 from pm_birl.experiments.study.engine import quiet_fits, run_tasks
 from pm_birl.experiments.study.store import StudyStore
 from pm_birl.experiments.study.worker import thread_cache
+from pm_birl.fitting.compile_nutpie import compile_nutpie
 from pm_birl.fitting.fit import fit
 from pm_birl.ops import clear_cache
 from pm_birl.planning import optimal_q
@@ -112,9 +113,7 @@ def _fit_target(card: Calibration, sim: Simulation, fit_world, data):
         data = _fit_data(card, fit_world, data)
         model = build_model(card, fit_world, data, beta=card.fit_beta)
     if card.method == "nuts":
-        import nutpie
-
-        return nutpie.compile_pymc_model(model)
+        return compile_nutpie(model)
     return model
 
 

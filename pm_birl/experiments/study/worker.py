@@ -31,6 +31,7 @@ import numpy as np
 
 from pm_birl.diagnostics import diagnose
 from pm_birl.experiments.study.tasks import Task, TaskData, make_data
+from pm_birl.fitting.compile_nutpie import compile_nutpie
 from pm_birl.fitting.fit import fit
 from pm_birl.fitting.trajectory import fit_trajectory_birl
 from pm_birl.likelihoods import boltzmann_model
@@ -162,7 +163,7 @@ def _fit_nuts(task: Task, data: TaskData, cache: CompileCache):
     import nutpie
 
     def build():
-        return nutpie.compile_pymc_model(_build(task, data))
+        return compile_nutpie(_build(task, data))
 
     compiled, seconds, fresh = cache.get(shape_key(task, data), build)
     if not fresh:
