@@ -44,7 +44,7 @@ import math
 import numbers
 import os
 import sys
-import tempfile
+import uuid
 from collections.abc import Callable, Mapping
 from os import PathLike
 from pathlib import Path
@@ -248,8 +248,9 @@ def write(
             _CONFIG: _to_json(None if config is None else dict(config), what="`config`"),
         }
     )
-    fd, tmp = tempfile.mkstemp(prefix=out.name + ".", suffix=".tmp", dir=out.parent)
-    os.close(fd)
+    # not tempfile.mkstemp: its file is private (mode 0600); HDF5 creates this one with
+    # the user's umask, like any file they write
+    tmp = out.with_name(f".{out.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp")
     try:
         tree.to_netcdf(tmp, engine=ENGINE)
         os.replace(tmp, out)
