@@ -40,6 +40,7 @@ from typing import Annotated, Any, ClassVar
 import numpy as np
 from pydantic import Field, Strict, field_validator, model_validator
 
+from pm_birl._progress import progress_bar, resolve
 from pm_birl.errors import ParameterError
 from pm_birl.experiments.behaviours import (
     BEHAVIOURS,
@@ -326,12 +327,19 @@ def _score(run) -> tuple[bool, float]:
     return path is not None, float(fit.history["expert_agreement"].values[-1])
 
 
-def run_navigation_experiment(exp: NavigationExperiment) -> NavigationResult:
+def run_navigation_experiment(
+    exp: NavigationExperiment, *, progressbar: bool | None = None
+) -> NavigationResult:
     """Build the scene and graph, demonstrate, fit and score (see the module notes).
 
     Parameters
     ----------
     exp : NavigationExperiment
+    progressbar : bool or None, default None
+        A progress bar over the steps (the graph, the demonstrations, each fit, the
+        scoring), with the graph's and each fit's own bars inside it
+        (:mod:`pm_birl._progress`): None shows them in a terminal or a notebook only, True
+        wherever the output goes, False never.
 
     Returns
     -------
@@ -340,35 +348,55 @@ def run_navigation_experiment(exp: NavigationExperiment) -> NavigationResult:
     Raises
     ------
     ParameterError
-        If ``exp`` is not a :class:`NavigationExperiment`.
+        If ``exp`` is not a :class:`NavigationExperiment`, or ``progressbar`` is not True,
+        False or None.
     WorldError
         If the graph builder cannot reach the goal.
     """
+    if not isinstance(exp, NavigationExperiment):
+        raise ParameterError(f"`exp` must be a NavigationExperiment, got {type(exp).__name__}")
+    shown = resolve(progressbar)
+    # steps: the graph, the demonstrations, each fit (two with map_jacobian="best"; a
+    # refit with "if_looping" adds one), the scoring
+    steps = 4 + int(exp.method == "map" and exp.map_jacobian == "best")
+    label = f"{exp.behaviour} on the {exp.scene}"
+    with progress_bar(label, total=steps, progressbar=shown) as bar:
+        return _run(exp, bar, shown)
+
+
+def _run(exp: NavigationExperiment, bar, shown: bool) -> NavigationResult:
     from pm_birl.fitting.trajectory import fit_trajectory_birl
     from pm_birl.metrics import cosine_similarity
     from pm_birl.worlds.navigation.builder import build_navigation_graph
 
-    if not isinstance(exp, NavigationExperiment):
-        raise ParameterError(f"`exp` must be a NavigationExperiment, got {type(exp).__name__}")
     t0 = time.perf_counter()
+    bar.update(info="controller graph")
     s_scene, s_graph, s_demo, s_fit = np.random.SeedSequence(exp.seed).spawn(4)
     scene = behaviour_scene(
         exp.scene, rng=np.random.default_rng(s_scene), crossing_pair=exp.crossing_pair
     )
-    nav = build_navigation_graph(scene, rng=np.random.default_rng(s_graph), **exp.graph_kwargs())
+    nav = build_navigation_graph(
+        scene, rng=np.random.default_rng(s_graph), progressbar=shown, **exp.graph_kwargs()
+    )
     build_seconds = time.perf_counter() - t0
+    bar.advance(info="expert demonstrations")
     w_true = exp.generating_weights
     rng_demo = np.random.default_rng(s_demo)
     demos = expert_demonstrations(nav, w_true, rng=rng_demo, **exp.expert_kwargs())
+    bar.advance()
     t1 = time.perf_counter()
 
     def run_fit(jacobian: bool):
+        bar.update(info="fit with the Jacobian" if jacobian else "fit")
         seed = np.random.default_rng(s_fit)
         fit = fit_trajectory_birl(
-            nav, demos, prior=_prior(exp), jacobian=jacobian, random_seed=seed, **exp.fit_kwargs()
-        )
+            nav, demos, prior=_prior(exp), jacobian=jacobian, random_seed=seed,
+            progressbar=shown, **exp.fit_kwargs(),
+        )  # fmt: skip
         w = np.asarray(fit.w, dtype=np.float64)
-        return fit, w, *policy_metrics(nav, w)
+        out = fit, w, *policy_metrics(nav, w)
+        bar.advance()
+        return out
 
     jacobian = exp.method == "map" and exp.map_jacobian == "always"
     fit, w, learned, learned_path = run_fit(jacobian)
@@ -383,8 +411,10 @@ def run_navigation_experiment(exp: NavigationExperiment) -> NavigationResult:
             exp.behaviour, exp.scene, exp.seed, np.array2string(w, precision=3),
         )  # fmt: skip
         jacobian = True
+        bar.update(total=5)
         fit, w, learned, learned_path = run_fit(True)
     fit_seconds = time.perf_counter() - t1
+    bar.update(info="behaviour metrics")
     rows = {"learned": learned}
     shown = demonstration_paths(nav, demos, horizon=exp.horizon)
     arrived = [path_metrics(scene, p, nav.dt) for p, ok in shown if ok]
@@ -417,6 +447,7 @@ def run_navigation_experiment(exp: NavigationExperiment) -> NavigationResult:
         seconds=time.perf_counter() - t0,
         jacobian=jacobian,
     )
+    bar.advance(info="")
     logger.info(
         "%s on %s (seed %d): cosine %.3f, closest %s, %d vertices, %.1f s",
         exp.behaviour, exp.scene, exp.seed, cosine, result.closest, nav.n_states,

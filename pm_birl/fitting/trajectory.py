@@ -25,6 +25,7 @@ import pytensor
 import scipy.optimize
 import xarray as xr
 
+from pm_birl._progress import progress_bar, resolve, suspended
 from pm_birl._validation import check_int, check_positive
 from pm_birl.data.demonstrations import Demonstrations, check_trajectories
 from pm_birl.data.rollouts import _demonstrations, _weight_policies, sample_trajectories
@@ -182,7 +183,7 @@ def fit_trajectory_birl(
     cache: bool = True,
     jacobian: bool = False,
     random_seed: int | np.random.Generator | None = None,
-    progressbar: bool = False,
+    progressbar: bool | None = None,
     **fit_kwargs,
 ) -> TrajectoryFit:
     """Iterative BIRL with sampled trajectories (the controller-graph paper, section 2.2).
@@ -237,8 +238,11 @@ def fit_trajectory_birl(
         unaffected.
     random_seed : int or Generator, optional
         Seeds the rollouts and each iteration's sampler.
-    progressbar : bool
-        Passed to the sampler (MAP shows none).
+    progressbar : bool or None, default None
+        A progress bar over the iterations (:mod:`pm_birl._progress`; its text after the
+        bar is the last iteration's log-likelihood), and the sampler's own bar for each
+        iteration of the sampling methods: None shows them in a terminal or a notebook
+        only, True wherever the output goes, False never.
     **fit_kwargs
         ``"map"``: L-BFGS-B options ``maxiter``, ``ftol``, ``gtol``, ``maxcor``. Other
         methods: passed to the sampler (``draws``, ``tune``, ``chains``, ...).
@@ -263,7 +267,8 @@ def fit_trajectory_birl(
     ParameterError
         For ``iterations`` or ``n_initial`` < 1, a bad ``horizon``, unknown ``method``,
         ``generator``, ``start_states`` or MAP option, a non-bool ``jacobian`` or
-        ``jacobian=True`` with a method other than ``"map"``, or a bad ``beta``.
+        ``jacobian=True`` with a method other than ``"map"``, a bad ``beta``, or a
+        ``progressbar`` that is not True, False or None.
     DemonstrationError
         For invalid expert trajectories.
     """
@@ -285,6 +290,7 @@ def fit_trajectory_birl(
         raise ParameterError(f"`start_states` must be 'expert' or 'world', got {start_states!r}")
     if not isinstance(jacobian, bool | np.bool_):
         raise ParameterError(f"`jacobian` must be True or False, got {jacobian!r}")
+    shown = resolve(progressbar)
     if jacobian and method != "map":
         raise ParameterError(
             f"`jacobian`=True applies to method='map' only, got method={method!r}; "
@@ -308,63 +314,74 @@ def fit_trajectory_birl(
             )
     rng = np.random.default_rng(random_seed)
 
-    generated = _demonstrations(mdp, simulate(
-        mdp.arrays, uniform_policy(mdp)[None], starts, n_trajectories=n_initial,
-        horizon=horizon, rng=rng,
-    ))  # fmt: skip
-    model = trajectory_model(
-        world, expert, generated, beta=beta, prior=prior, prior_scale=prior_scale, cache=cache
-    )
-    fixed_beta = None if "beta" in model.named_vars and model["beta"] in model.free_RVs else beta
-    solver = _MAP(model, dict(fit_kwargs), jacobian=bool(jacobian)) if method == "map" else None
-    x = solver.x0 if solver is not None else None
-
-    rows: dict[str, list] = {k: [] for k in (
-        "w", "log_likelihood", "log_likelihood_before_fit", "n_generated", "expert_agreement",
-        "converged",
-    )}  # fmt: skip
-    # w_0 = 0, the centre of the prior, where every candidate ties
-    Q_prev = optimal_q(mdp, np.zeros(mdp.n_features))
-    expert_counts = model_spec(model, likelihood="trajectory").data["expert_counts"]
-    b_prev = None
-    idata = None
-    for i in range(1, iterations + 1):
-        if solver is not None:
-            res, values = solver(x)
-            x = res.x
-            rows["converged"].append(bool(res.success))
-        else:
-            seed = int(rng.integers(2**31 - 1))
-            out = fit(
-                model, method=method, random_seed=seed, progressbar=progressbar, **fit_kwargs
-            )
-            idata = out.idata
-            values = _posterior_point(idata)
-        w = np.asarray(values["w"], dtype=np.float64)
-        b = float(values["beta"]) if fixed_beta is None else float(fixed_beta)
-        Q = optimal_q(mdp, w)  # one solve per iteration serves every figure below
-        generated_counts = model_spec(model, likelihood="trajectory").data["generated_counts"]
-        ll = float(_log_likelihood_at(mdp, Q, expert_counts, generated_counts, b).sum())
-        b_prev = b if b_prev is None else b_prev
-        ll_before = _log_likelihood_at(mdp, Q_prev, expert_counts, generated_counts, b_prev)
-        rows["w"].append(w)
-        rows["log_likelihood"].append(ll)
-        rows["log_likelihood_before_fit"].append(float(ll_before.sum()))
-        rows["n_generated"].append(generated.n_trajectories)
-        rows["expert_agreement"].append(_expert_agreement(mdp, Q, expert))
-        Q_prev, b_prev = Q, b
-        logger.info(
-            "iteration %d: n_generated=%d log_likelihood=%.4g w=%s",
-            i, generated.n_trajectories, ll, np.array2string(w, precision=3),
-        )  # fmt: skip
-        if i == iterations:
-            break
-        new = _demonstrations(mdp, simulate(
-            mdp.arrays, _policy_of(mdp, Q, generator, generator_beta), starts,
-            n_trajectories=1, horizon=horizon, rng=rng, first_id=generated.n_trajectories,
+    # the bar's clock includes the model's compilation (MAP: its log posterior and
+    # gradient, once; the samplers compile in their first iteration)
+    label = f"trajectory fit ({method})"
+    with progress_bar(label, total=iterations, progressbar=shown) as bar:
+        bar.update(info="compiling the model" if method == "map" else "building the model")
+        generated = _demonstrations(mdp, simulate(
+            mdp.arrays, uniform_policy(mdp)[None], starts, n_trajectories=n_initial,
+            horizon=horizon, rng=rng,
         ))  # fmt: skip
-        generated = _concat(mdp, generated, new)
-        set_generated(model, generated)
+        model = trajectory_model(
+            world, expert, generated, beta=beta, prior=prior, prior_scale=prior_scale, cache=cache
+        )
+        fixed_beta = (
+            None if "beta" in model.named_vars and model["beta"] in model.free_RVs else beta
+        )
+        solver = (
+            _MAP(model, dict(fit_kwargs), jacobian=bool(jacobian)) if method == "map" else None
+        )
+        x = solver.x0 if solver is not None else None
+
+        rows: dict[str, list] = {k: [] for k in (
+            "w", "log_likelihood", "log_likelihood_before_fit", "n_generated", "expert_agreement",
+            "converged",
+        )}  # fmt: skip
+        # w_0 = 0, the centre of the prior, where every candidate ties
+        Q_prev = optimal_q(mdp, np.zeros(mdp.n_features))
+        expert_counts = model_spec(model, likelihood="trajectory").data["expert_counts"]
+        b_prev = None
+        idata = None
+        for i in range(1, iterations + 1):
+            if solver is not None:
+                res, values = solver(x)
+                x = res.x
+                rows["converged"].append(bool(res.success))
+            else:
+                seed = int(rng.integers(2**31 - 1))
+                with suspended():  # the sampler draws its own bar
+                    out = fit(
+                        model, method=method, random_seed=seed, progressbar=shown, **fit_kwargs
+                    )
+                idata = out.idata
+                values = _posterior_point(idata)
+            w = np.asarray(values["w"], dtype=np.float64)
+            b = float(values["beta"]) if fixed_beta is None else float(fixed_beta)
+            Q = optimal_q(mdp, w)  # one solve per iteration serves every figure below
+            generated_counts = model_spec(model, likelihood="trajectory").data["generated_counts"]
+            ll = float(_log_likelihood_at(mdp, Q, expert_counts, generated_counts, b).sum())
+            b_prev = b if b_prev is None else b_prev
+            ll_before = _log_likelihood_at(mdp, Q_prev, expert_counts, generated_counts, b_prev)
+            rows["w"].append(w)
+            rows["log_likelihood"].append(ll)
+            rows["log_likelihood_before_fit"].append(float(ll_before.sum()))
+            rows["n_generated"].append(generated.n_trajectories)
+            rows["expert_agreement"].append(_expert_agreement(mdp, Q, expert))
+            Q_prev, b_prev = Q, b
+            logger.info(
+                "iteration %d: n_generated=%d log_likelihood=%.4g w=%s",
+                i, generated.n_trajectories, ll, np.array2string(w, precision=3),
+            )  # fmt: skip
+            bar.advance(info=f"log-likelihood {ll:.4g}")
+            if i == iterations:
+                break
+            new = _demonstrations(mdp, simulate(
+                mdp.arrays, _policy_of(mdp, Q, generator, generator_beta), starts,
+                n_trajectories=1, horizon=horizon, rng=rng, first_id=generated.n_trajectories,
+            ))  # fmt: skip
+            generated = _concat(mdp, generated, new)
+            set_generated(model, generated)
 
     history = xr.Dataset(
         {

@@ -153,6 +153,8 @@ def test_trajectory_map_jacobian_takes_the_unconstrained_mode():
 def test_run_rejects_non_experiments():
     with pytest.raises(ParameterError, match="`exp` must be a NavigationExperiment"):
         run_navigation_experiment({"behaviour": "polite"})
+    with pytest.raises(ParameterError, match="`progressbar` must be True, False or None"):
+        run_navigation_experiment(NavigationExperiment(), progressbar=1)
 
 
 @pytest.fixture(scope="module")
@@ -181,9 +183,16 @@ def test_result_to_dict_and_plot(small_result, tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_same_seed_same_result(small_result):
-    again = run_navigation_experiment(small_result.experiment)
+def test_same_seed_same_result(small_result, capsys):
+    # with the progress bars asked for: the same result, and every step's bar to its end
+    again = run_navigation_experiment(small_result.experiment, progressbar=True)
     np.testing.assert_allclose(again.w_learned, small_result.w_learned)
+    lines = capsys.readouterr().err.splitlines()
+    labels = ("rude on the lobby", "navigation graph", "trajectory fit (map)")
+    assert all(line.startswith(labels) for line in lines)
+    last = {label: [line for line in lines if line.startswith(label)][-1] for label in labels}
+    assert "5/5" in last["rude on the lobby"]  # graph, demonstrations, two fits, scoring
+    assert "3/3" in last["trajectory fit (map)"]
     other = run_navigation_experiment(small_result.experiment.replace(seed=1))
     assert other.graph.n_states != small_result.graph.n_states or not np.allclose(
         other.graph.poses, small_result.graph.poses

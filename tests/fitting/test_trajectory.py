@@ -93,6 +93,22 @@ def test_boltzmann_generator_and_world_starts():
     assert res.generated.n_trajectories == 3
 
 
+def test_progress_bar_over_the_iterations(capsys):
+    world = branching_graph()
+    expert = pm_birl.demonstrate(world, [-1.0, 2.0], n_trajectories=3, horizon=6, rng=5)
+    kw = dict(iterations=3, n_initial=2, random_seed=6)
+    fit_trajectory_birl(world, expert, **kw)  # default: stderr is not a terminal here
+    assert capsys.readouterr() == ("", "")
+    res = fit_trajectory_birl(world, expert, progressbar=True, **kw)
+    out, err = capsys.readouterr()
+    assert out == ""
+    lines = err.splitlines()
+    assert all(line.startswith("trajectory fit (map)") for line in lines), err
+    assert "0/3" in lines[0] and "compiling the model" in lines[0]  # shown from the start
+    ll = res.history["log_likelihood"].values[-1]
+    assert "3/3" in lines[-1] and f"log-likelihood {ll:.4g}" in lines[-1]
+
+
 def test_sample_trajectories_follow_the_graph():
     world = branching_graph()
     demos = sample_trajectories(
@@ -120,6 +136,8 @@ def test_bad_input_raises_named_errors():
         fit_trajectory_birl(world, expert, start_states="anywhere")
     with pytest.raises(ParameterError, match=r"unknown MAP option\(s\) \['draws'\]"):
         fit_trajectory_birl(world, expert, draws=100)
+    with pytest.raises(ParameterError, match=r"`progressbar` must be True, False or None"):
+        fit_trajectory_birl(world, expert, progressbar="yes")
     leaving = pm_birl.Demonstrations.from_trajectories([[(0, 1), (1, 0)]])
     with pytest.raises(DemonstrationError, match="`expert`: trajectory 0 leaves the graph"):
         fit_trajectory_birl(world, leaving)

@@ -37,6 +37,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
+from pm_birl._progress import progress_bar, resolve, silenced
 from pm_birl._validation import check_int
 from pm_birl.errors import ParameterError
 from pm_birl.experiments.study.card import Study, load_study
@@ -60,13 +61,16 @@ def default_workers() -> int:
 @contextlib.contextmanager
 def quiet_fits():
     """PyMC's and PyTensor's loggers at WARNING for the block: their per-fit messages would
-    flood a worker's log (the study's and calibration's runners run under it)."""
+    flood a worker's log (the study's and calibration's runners run under it); and no
+    pm_birl progress bar (:func:`pm_birl._progress.silenced`): a worker inherits the
+    terminal of the process that started it."""
     names = ("pymc", "pymc.sampling", "pymc.stats.convergence", "pytensor")
     levels = {name: logging.getLogger(name).level for name in names}
     for name in names:
         logging.getLogger(name).setLevel(logging.WARNING)
     try:
-        yield
+        with silenced():
+            yield
     finally:
         for name, level in levels.items():
             logging.getLogger(name).setLevel(level)
@@ -116,24 +120,13 @@ def _client(client, workers: int):
         cluster.close()
 
 
-@contextlib.contextmanager
-def _progress(enabled: bool, total: int, done: int):
-    """A rich progress bar over the tasks (a live widget in Jupyter, text in a terminal)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
-
-    columns = ("study", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, disable=not enabled) as progress:
-        bar = progress.add_task("study", total=total, completed=done)
-        yield lambda: progress.advance(bar)
-
-
 def run_study(
     study: Study | str | os.PathLike[str],
     client=None,
     *,
     out: str | os.PathLike[str] | None = None,
     workers: int | None = None,
-    progressbar: bool = True,
+    progressbar: bool | None = None,
     retry_failed: bool = False,
 ) -> StudyResult:
     """Run every task of ``study`` not yet finished in ``out``; return all the results.
@@ -152,8 +145,10 @@ def run_study(
     workers : int, optional
         Workers of the local cluster (default :func:`default_workers`); not allowed with
         ``client``.
-    progressbar : bool, default True
-        A progress bar over the tasks (rich: a widget in Jupyter, text in a terminal).
+    progressbar : bool or None, default None
+        A progress bar over the tasks (:mod:`pm_birl._progress`): None shows it in a
+        terminal or a notebook only, True wherever the output goes (text lines where it is
+        not a terminal), False never.
     retry_failed : bool, default False
         Run again the tasks recorded as failed in ``out`` (by default they count as done).
 
@@ -173,9 +168,9 @@ def run_study(
     """
     if not isinstance(study, Study):
         study = load_study(study)
-    for name, flag in (("progressbar", progressbar), ("retry_failed", retry_failed)):
-        if not isinstance(flag, bool):
-            raise ParameterError(f"`{name}` must be True or False, got {flag!r}")
+    progressbar = resolve(progressbar)
+    if not isinstance(retry_failed, bool):
+        raise ParameterError(f"`retry_failed` must be True or False, got {retry_failed!r}")
     if workers is not None:
         if client is not None:
             raise ParameterError(
@@ -211,7 +206,7 @@ def run_tasks(
     client=None,
     workers: int | None = None,
     store: StudyStore | None = None,
-    progressbar: bool = True,
+    progressbar: bool | None = None,
     retry_failed: bool = False,
     group=None,
     name: str = "study",
@@ -263,7 +258,7 @@ def run_tasks(
             n_workers = len(addresses)
             futures = _submit(cl, runner, todo, addresses, group or (lambda t: None))
             keys = {_key(t): t for t in todo}
-            _gather(futures, keys, done, store, len(tasks), progressbar)
+            _gather(futures, keys, done, store, len(tasks), progressbar, name)
             del futures
     seconds = time.perf_counter() - start
     if store is not None:
@@ -325,7 +320,13 @@ def _submit(client, runner, todo: list, addresses: list[str], group) -> list:
 
 
 def _gather(
-    futures: list, tasks: dict, done: dict, store: StudyStore | None, total: int, bar: bool
+    futures: list,
+    tasks: dict,
+    done: dict,
+    store: StudyStore | None,
+    total: int,
+    progressbar: bool | None,
+    name: str,
 ) -> None:
     """Write each result as it arrives; ``tasks`` maps each future's key to its task.
 
@@ -338,7 +339,10 @@ def _gather(
 
     from distributed import as_completed
 
-    with _progress(bar, total, len(done)) as progress:
+    failed = 0
+    with progress_bar(
+        f"{name}: tasks", total=total, completed=len(done), progressbar=progressbar
+    ) as bar:
         for future in as_completed(futures):
             try:
                 record = future.result()
@@ -360,5 +364,6 @@ def _gather(
             done[record["id"]] = record
             if store is not None:
                 store.write(record)
-            progress()
+            failed += record.get("status") != "ok"
+            bar.advance(info=f"{failed} failed" if failed else "")
             future.release()

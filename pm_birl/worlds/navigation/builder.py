@@ -41,6 +41,7 @@ from collections.abc import Sequence
 import networkx as nx
 import numpy as np
 
+from pm_birl._progress import progress_bar, resolve
 from pm_birl._validation import (
     as_finite_float_array,
     check_discount,
@@ -130,6 +131,7 @@ def build_navigation_graph(
     weights=None,
     time_feature: str | None = None,
     discount: float = 0.99,
+    progressbar: bool | None = None,
 ) -> NavigationGraph:
     """Build the controller graph of ``scene`` by sampling and refinement.
 
@@ -192,6 +194,11 @@ def build_navigation_graph(
         If given, the edge duration (s) is appended as a last feature with this name.
     discount : float, default 0.99
         Discount of the resulting world, in ``[0, 1)``.
+    progressbar : bool or None, default None
+        A progress bar of the vertices sampled out of ``max_vertices``, with the round and
+        the controllers kept so far (:mod:`pm_birl._progress`): None shows it in a terminal
+        or a notebook only, True wherever the output goes, False never. Refinement can
+        stop short of ``max_vertices`` (``max_rounds``, ``max_edges``).
 
     Returns
     -------
@@ -200,7 +207,8 @@ def build_navigation_graph(
     Raises
     ------
     ParameterError
-        For any parameter out of range (named with its value and expected form).
+        For any parameter out of range (named with its value and expected form), or a
+        ``progressbar`` that is not True, False or None.
     DemonstrationError
         For a demonstration that is not a finite ``(T, 3)`` array, or a demonstration pose
         that is not free in the scene.
@@ -263,7 +271,40 @@ def build_navigation_graph(
     if n_initial is None:
         n_initial = 0 if demonstrations is not None else 30
     n_initial = check_int("n_initial", n_initial, lower=0)
+    shown = resolve(progressbar)
+    with progress_bar("navigation graph", total=max_vertices, progressbar=shown) as bar:
+        b, state, rounds = _grow(
+            scene, controller, demonstrations, params, gen, bar,
+            max_vertices=max_vertices, vertices_per_round=vertices_per_round,
+            samples_per_round=samples_per_round, max_rounds=max_rounds,
+            max_edges=max_edges, demo_spacing=demo_spacing, n_initial=n_initial,
+        )  # fmt: skip
+    logger.info(
+        "navigation graph: %d vertices sampled, %d controllers kept of %d simulated, %d rounds",
+        len(b.poses), len(b.edges), b.n_candidates, rounds,
+    )  # fmt: skip
 
+    # 3. result
+    if state is None or 0 not in state[0]:
+        raise WorldError(
+            f"goal unreachable: no chain of controllers leads from the start "
+            f"{np.asarray(scene.start).tolist()} to the goal {np.asarray(scene.goal).tolist()} "
+            f"after {rounds} rounds ({len(b.poses)} vertices, {len(b.edges)} controllers); "
+            "raise `max_vertices`, `max_rounds`, `connection_radius` or the controller's "
+            "`max_duration`, or lower `min_success` or `min_separation`"
+        )
+    kept = state[0]
+    dropped = len(b.poses) - len(kept)
+    if dropped:
+        logger.info("navigation graph: %d vertices cannot reach the goal, removed", dropped)
+    return _result(b, kept, scene=scene, controller=controller, time_feature=time_feature)
+
+
+def _grow(
+    scene, controller, demonstrations, params, gen, bar, *, max_vertices, vertices_per_round,
+    samples_per_round, max_rounds, max_edges, demo_spacing, n_initial,
+) -> tuple[GraphSampler, tuple | None, int]:  # fmt: skip
+    """Steps 1 and 2 of the module notes: the grown sampler, its last solve, the rounds."""
     b = GraphSampler(scene, controller, params=params, rng=gen)
     # 1. initial vertices
     if demonstrations is not None:
@@ -295,6 +336,7 @@ def build_navigation_graph(
         acc = b.accept(xy, want)
         b.add(np.column_stack([acc, b.headings(acc)]))
         want -= len(acc)
+    bar.update(completed=len(b.poses), info="connecting the initial vertices")
     b.connect(np.arange(len(b.poses)))
 
     # 2. refinement
@@ -312,25 +354,8 @@ def build_navigation_graph(
             new.append(b.add(np.column_stack([acc, b.headings(acc)])))
         b.connect(np.concatenate(new))
         state = b.solve()
-    logger.info(
-        "navigation graph: %d vertices sampled, %d controllers kept of %d simulated, %d rounds",
-        len(b.poses), len(b.edges), b.n_candidates, rounds,
-    )  # fmt: skip
-
-    # 3. result
-    if state is None or 0 not in state[0]:
-        raise WorldError(
-            f"goal unreachable: no chain of controllers leads from the start "
-            f"{np.asarray(scene.start).tolist()} to the goal {np.asarray(scene.goal).tolist()} "
-            f"after {rounds} rounds ({len(b.poses)} vertices, {len(b.edges)} controllers); "
-            "raise `max_vertices`, `max_rounds`, `connection_radius` or the controller's "
-            "`max_duration`, or lower `min_success` or `min_separation`"
-        )
-    kept = state[0]
-    dropped = len(b.poses) - len(kept)
-    if dropped:
-        logger.info("navigation graph: %d vertices cannot reach the goal, removed", dropped)
-    return _result(b, kept, scene=scene, controller=controller, time_feature=time_feature)
+        bar.update(completed=len(b.poses), info=f"round {rounds}, {len(b.edges)} controllers")
+    return b, state, rounds
 
 
 def _result(

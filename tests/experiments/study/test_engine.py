@@ -214,7 +214,7 @@ def test_an_error_outside_the_fit_is_recorded(tmp_path, monkeypatch):
     assert {k: r for k, r in after.items() if k in ok_before} == ok_before
 
 
-def test_without_out_the_results_stay_in_memory(tmp_path, monkeypatch):
+def test_without_out_the_results_stay_in_memory(tmp_path, monkeypatch, capsys):
     import pm_birl.experiments.study.worker as worker
 
     def fake(task):
@@ -228,6 +228,10 @@ def test_without_out_the_results_stay_in_memory(tmp_path, monkeypatch):
     ) as client:
         result = run_study(TINY, client, progressbar=True)
     assert result.out is None and list(tmp_path.iterdir()) == []
+    # asked for, the bar is shown where stderr is not a terminal: as text lines, the last
+    # one at the end of the tasks
+    err = capsys.readouterr().err
+    assert f"{TINY.name}: tasks" in err and f"{len(TASKS)}/{len(TASKS)}" in err
     assert [r["id"] for r in result.records] == [t.id for t in TASKS]
     assert all(r["nevd"] is None for r in result.records)  # as a file would hold it
     assert np.isnan(result.dataset["nevd"]).all()
@@ -259,7 +263,7 @@ def test_argument_errors():
         run_study(TINY, object(), workers=2)  # refused before the client is used
     with pytest.raises(ParameterError, match="workers"):
         run_study(TINY, workers=0)
-    with pytest.raises(ParameterError, match="`progressbar` must be True or False"):
+    with pytest.raises(ParameterError, match="`progressbar` must be True, False or None"):
         run_study(TINY, progressbar="yes")
     with pytest.raises(ParameterError, match="`retry_failed` must be True or False"):
         run_study(TINY, retry_failed=1)

@@ -126,14 +126,24 @@ def test_path_and_rollout_errors(nav):
         nav.rollout(pi, rng=0, max_steps=0)
 
 
-def test_same_seed_same_graph_other_seed_other_graph(nav):
-    again = build_navigation_graph(DiskScene(), rng=0, **SMALL)
+def test_same_seed_same_graph_other_seed_other_graph(nav, capsys):
+    # the progress bar, asked for, draws the growth and changes nothing of the graph
+    again = build_navigation_graph(DiskScene(), rng=0, progressbar=True, **SMALL)
+    lines = capsys.readouterr().err.splitlines()
+    assert lines and all(line.startswith("navigation graph") for line in lines)
+    assert "connecting the initial vertices" in lines[0]
+    assert "/60 " in lines[-1] and "controllers" in lines[-1]  # of max_vertices
     np.testing.assert_array_equal(again.poses, nav.poses)
     np.testing.assert_array_equal(again.mdp.features, nav.mdp.features)
     np.testing.assert_array_equal(again.mdp.probs, nav.mdp.probs)
     np.testing.assert_array_equal(again.mdp.indices, nav.mdp.indices)
     other = build_navigation_graph(DiskScene(), rng=1, **SMALL)
     assert other.poses.shape != nav.poses.shape or not np.array_equal(other.poses, nav.poses)
+
+
+def test_progressbar_must_be_a_bool_or_none():
+    with pytest.raises(ParameterError, match="`progressbar` must be True, False or None"):
+        build_navigation_graph(DiskScene(), rng=0, progressbar="on", **SMALL)
 
 
 def test_goal_unreachable_names_the_parameters():
