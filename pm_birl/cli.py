@@ -3,12 +3,12 @@
 ::
 
     pm-birl [-v] demo [--seed N] [--draws N] [--tune N] [--chains N]
-                      [--json PATH] [--png PATH] [--progress]
-    pm-birl [-v] fit CARD [--json PATH] [--png PATH] [--progress]
+                      [--json PATH] [--png PATH] [--progress | --no-progress]
+    pm-birl [-v] fit CARD [--json PATH] [--png PATH] [--progress | --no-progress]
     pm-birl [-v] study CARD [--out DIR] [--scheduler ADDRESS] [--workers N]
-                            [--retry-failed] [--no-progress] [--figures]
+                            [--retry-failed] [--progress | --no-progress] [--figures]
     pm-birl [-v] calibrate CARD [--out DIR] [--scheduler ADDRESS] [--workers N]
-                                [--retry-failed] [--no-progress]
+                                [--retry-failed] [--progress | --no-progress]
     pm-birl --version
 
 ``demo`` runs the standard experiment (the defaults of
@@ -25,9 +25,18 @@ trajectory-sample likelihood and prints the generating and learned weights, the 
 metrics and the cosine; its ``--json`` holds
 :meth:`~pm_birl.experiments.navigation.NavigationResult.to_dict` (``cosine``,
 ``n_vertices``, ``n_edges``, ``seconds``, ...) and its PNG the scene, the graph and the
-paths. ``--progress`` shows
-the sampler's progress bar and ``-v`` logs pm_birl's progress to stderr; convergence
-failures are logged as a warning either way.
+paths. ``-v`` logs pm_birl's progress to stderr; convergence failures are logged as a
+warning either way.
+
+**Progress bars** (:mod:`pm_birl._progress`, on stderr): every command shows them when
+stderr is a terminal -- the sampler's, a navigation card's steps (the controller graph,
+each fit of the iterative trajectory BIRL), a study's or calibration's tasks -- and is
+silent when it is not (a pipe, a log file, CI); ``--progress`` shows them anyway (as text
+lines where stderr is not a terminal), ``--no-progress`` never.
+
+``pm-birl --help``, ``pm-birl COMMAND --help`` and ``--version`` import nothing but this
+module, argparse and pm_birl's errors (the version comes from the installed package's
+metadata), so they answer at once; PyMC and the rest load when a command runs.
 
 ``study`` runs a study card (:mod:`pm_birl.experiments.study.card`, e.g.
 ``models/survey.toml``) on dask.distributed: a local cluster of ``--workers`` processes
@@ -65,14 +74,39 @@ __all__ = ["main"]
 _DEMO_PNG = "pm-birl-demo.png"
 
 
-def _parser() -> argparse.ArgumentParser:
-    from pm_birl import __version__
+def _version() -> str:
+    """The installed package's version (its metadata: no import of the package's code)."""
+    from importlib.metadata import PackageNotFoundError, version
 
+    try:
+        return version("pm_birl")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        from pm_birl import __version__
+
+        return __version__
+
+
+def _add_progress(p: argparse.ArgumentParser) -> None:
+    """``--progress`` / ``--no-progress``: ``args.progress`` is True, False or None."""
+    group = p.add_mutually_exclusive_group()
+    group.add_argument(
+        "--progress",
+        dest="progress",
+        action="store_true",
+        default=None,
+        help="show progress bars even when stderr is not a terminal (default: in a terminal)",
+    )
+    group.add_argument(
+        "--no-progress", dest="progress", action="store_false", help="no progress bars"
+    )
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pm-birl",
         description="Bayesian inverse reinforcement learning as PyMC models.",
     )
-    parser.add_argument("--version", action="version", version=f"pm-birl {__version__}")
+    parser.add_argument("--version", action="version", version=f"pm-birl {_version()}")
     parser.add_argument(
         "-v", "--verbose", action="store_true", help="log progress (INFO) to stderr"
     )
@@ -81,7 +115,7 @@ def _parser() -> argparse.ArgumentParser:
     def outputs(p: argparse.ArgumentParser, png_help: str) -> None:
         p.add_argument("--json", metavar="PATH", type=Path, help="write the figures as JSON")
         p.add_argument("--png", metavar="PATH", type=Path, help=png_help)
-        p.add_argument("--progress", action="store_true", help="show the sampler progress bar")
+        _add_progress(p)
 
     demo = sub.add_parser(
         "demo",
@@ -128,7 +162,7 @@ def _parser() -> argparse.ArgumentParser:
         "--workers", type=int, metavar="N", help="local cluster workers (default: one per core)"
     )
     study.add_argument("--retry-failed", action="store_true", help="run the failed tasks again")
-    study.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_progress(study)
     study.add_argument(
         "--figures", action="store_true", help="also write the survey's figures as PNGs"
     )
@@ -157,7 +191,7 @@ def _parser() -> argparse.ArgumentParser:
     calibrate.add_argument(
         "--retry-failed", action="store_true", help="run the failed simulations again"
     )
-    calibrate.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_progress(calibrate)
     return parser
 
 
@@ -184,6 +218,7 @@ def _client(args: argparse.Namespace):
 def _run_calibrate(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
+    from pm_birl._progress import resolve
     from pm_birl.calibration import (
         ecdf_differences,
         load_calibration,
@@ -205,7 +240,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
             client,
             out=out,
             workers=args.workers,
-            progressbar=not args.no_progress,
+            progressbar=resolve(args.progress),
             retry_failed=args.retry_failed,
         )
     finally:
@@ -303,7 +338,7 @@ def _run_study(args: argparse.Namespace) -> int:
             client,
             out=out,
             workers=args.workers,
-            progressbar=not args.no_progress,
+            progressbar=args.progress,
             retry_failed=args.retry_failed,
         )
     finally:
@@ -349,6 +384,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.command == "calibrate":
         return _run_calibrate(args)
 
+    from pm_birl._progress import resolve
     from pm_birl.experiments.cards import read_card
     from pm_birl.experiments.gridworld import GridworldExperiment, run_experiment
     from pm_birl.experiments.navigation import (
@@ -377,12 +413,27 @@ def _run(args: argparse.Namespace) -> int:
     )
     print(f"pm-birl {args.command}: {type(exp).__name__}({shown})", flush=True)
     if isinstance(exp, NavigationExperiment):
-        result = run_navigation_experiment(exp)
+        result = run_navigation_experiment(exp, progressbar=args.progress)
         _report_navigation(result, json_path=args.json, png_path=png)
     else:
-        result = run_experiment(exp, progressbar=args.progress)
+        result = run_experiment(exp, progressbar=resolve(args.progress))
         _report(result, json_path=args.json, png_path=png)
     return 0
+
+
+class _StderrHandler(logging.StreamHandler):
+    """A stream handler on whatever ``sys.stderr`` is when a record is written."""
+
+    def __init__(self) -> None:
+        super().__init__()
+
+    @property
+    def stream(self):  # the live progress display swaps sys.stderr for its own proxy
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:  # StreamHandler.__init__ sets it: sys.stderr is used
+        pass
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -406,8 +457,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help, --version and usage errors
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     # pm_birl's own log records (PyMC logs through its own handler) go to stderr for the
-    # duration of the command
-    handler = logging.StreamHandler(sys.stderr)
+    # duration of the command: the sys.stderr of the moment, so that a record written while
+    # a progress bar is drawn goes above the bar
+    handler = _StderrHandler()
     handler.setFormatter(logging.Formatter("pm-birl: %(levelname)s: %(message)s"))
     handler.setLevel(logging.INFO if args.verbose else logging.WARNING)
     package_logger = logging.getLogger("pm_birl")

@@ -1,7 +1,10 @@
 """The pm-birl command line: fit a tiny card, a short demo, a tiny study, and one-line errors
 with status 2."""
 
+import importlib.metadata
 import json
+import subprocess
+import sys
 
 import pytest
 
@@ -53,7 +56,8 @@ def test_fit_card(tmp_path, monkeypatch, capsys):
     assert figures["experiment"]["size"] == 4
     assert figures["experiment"]["nuts_sampler"] == "pymc"
     assert (tmp_path / "tiny.png").read_bytes()[:8] == PNG_SIGNATURE
-    printed = capsys.readouterr().out
+    printed, err = capsys.readouterr()
+    assert "━" not in printed + err  # stderr is not a terminal: no bar without --progress
     assert "w[f0]" in printed and "w[f1]" in printed  # the ArviZ summary
     assert "Diagnosis:" in printed
     assert "nevd" in printed and "cosine" in printed
@@ -108,7 +112,53 @@ def test_missing_output_directory_fails_before_the_fit(tmp_path, capsys):
 
 def test_version(capsys):
     assert main(["--version"]) == 0
-    assert capsys.readouterr().out.strip() == f"pm-birl {pm_birl.__version__}"
+    printed = capsys.readouterr().out.strip()
+    assert printed == f"pm-birl {importlib.metadata.version('pm_birl')}"
+    assert printed == f"pm-birl {pm_birl.__version__}"  # the metadata and the package agree
+
+
+#: What ``--help`` and ``--version`` must not import: the libraries that take seconds.
+HEAVY = ("pymc", "pytensor", "numba", "nutpie", "arviz", "matplotlib", "xarray", "pandas",
+         "distributed", "rich", "pm_birl.experiments", "pm_birl.fitting")  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--help"],
+        ["--version"],
+        ["fit", "--help"],
+        ["demo", "--help"],
+        ["study", "--help"],
+        ["calibrate", "--help"],
+    ],  # fmt: skip
+)
+def test_help_and_version_import_no_pymc(argv):
+    """In a fresh interpreter, as the ``pm-birl`` script runs it: the answer, status 0, and
+    none of the heavy libraries in ``sys.modules`` (``benchmarks/bench_import.py`` times it)."""
+    code = (
+        "import json, sys\n"
+        "from pm_birl.cli import main\n"
+        f"status = main({argv!r})\n"
+        "print(json.dumps({'status': status, 'modules': sorted(sys.modules)}))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    *printed, last = proc.stdout.strip().splitlines()
+    report = json.loads(last)
+    assert report["status"] == 0
+    assert sorted(m for m in HEAVY if m in report["modules"]) == []
+    text = "\n".join(printed)
+    if argv == ["--version"]:
+        assert text == f"pm-birl {importlib.metadata.version('pm_birl')}"
+    elif argv == ["--help"]:
+        assert text.startswith("usage: pm-birl") and "COMMAND" in text
+    else:  # a command's help lists its options, the progress flags among them
+        assert text.startswith(f"usage: pm-birl {argv[0]}") and "--no-progress" in text
+
+
+def test_progress_flags_exclude_each_other(capsys):
+    assert main(["demo", "--progress", "--no-progress"]) == 2
+    assert "not allowed with argument" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv", [[], ["frobnicate"], ["demo", "--draws", "many"], ["fit"]])
@@ -147,7 +197,8 @@ def test_fit_navigation_card(tmp_path, monkeypatch, capsys):
     card = tmp_path / "nav.toml"
     card.write_text(NAV_CARD)
     out = tmp_path / "nav.json"
-    assert main(["fit", str(card), "--json", str(out)]) == 0
+    # --progress: the bars are shown although stderr is not a terminal here (as text lines)
+    assert main(["fit", str(card), "--json", str(out), "--progress"]) == 0
     figures = json.loads(out.read_text())
     for key in ("cosine", "n_vertices", "n_edges", "seconds"):
         assert isinstance(figures[key], int | float), key
@@ -159,9 +210,20 @@ def test_fit_navigation_card(tmp_path, monkeypatch, capsys):
     assert figures["distances"]["rude"] < 0.05
     assert figures["experiment"]["behaviour"] == "rude"
     assert (tmp_path / "nav.png").read_bytes()[:8] == PNG_SIGNATURE
-    printed = capsys.readouterr().out
+    printed, err = capsys.readouterr()
     assert "NavigationExperiment(" in printed and "Behaviour metrics" in printed
     assert "goal_deviation" in printed
+    # the steps, the graph and both fits (map_jacobian="best"), each to its end
+    lines = [line for line in err.splitlines() if not line.startswith("pm-birl: ")]
+    labels = ("rude on the lobby", "navigation graph", "trajectory fit (map)")
+    assert all(line.startswith(labels) for line in lines), err
+    last = {label: [line for line in lines if line.startswith(label)][-1] for label in labels}
+    assert "4/5" not in last["rude on the lobby"] and "5/5" in last["rude on the lobby"]
+    assert "/60 " in last["navigation graph"]  # vertices sampled of max_vertices
+    assert (
+        "2/2" in last["trajectory fit (map)"] and "log-likelihood" in last["trajectory fit (map)"]
+    )
+    assert "━" not in printed  # never in the command's output
 
 
 def test_bad_navigation_card_is_one_line(tmp_path, capsys):
