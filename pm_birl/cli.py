@@ -19,7 +19,10 @@ model card (:mod:`pm_birl.experiments.cards`). Both print the ArviZ summary of `
 convergence :class:`~pm_birl.Diagnosis` and the recovery metrics, write the reward
 heatmap PNG (``demo``: ``pm-birl-demo.png`` in the current directory; ``fit``: the
 card's ``[output] png``, if any; ``--png`` overrides both) and, with ``--json``, the
-figures of :meth:`~pm_birl.experiments.ExperimentResult.to_dict`. A navigation card
+figures of :meth:`~pm_birl.experiments.ExperimentResult.to_dict`; ``fit --save PATH``
+writes the fitted result (:meth:`~pm_birl.FitResult.save`: the posterior, log likelihood
+and every other group, the diagnosis, method, seconds, the card and pm_birl's version) for
+:func:`pm_birl.load`. A navigation card
 (``models/nav-*.toml``) builds the scene's controller graph, learns the behaviour with the
 trajectory-sample likelihood and prints the generating and learned weights, the behaviour
 metrics and the cosine; its ``--json`` holds
@@ -141,6 +144,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     fit.add_argument("card", type=Path, metavar="CARD", help="model card (.toml)")
     outputs(fit, "write the reward heatmap here (default: the card's [output] png)")
+    fit.add_argument(
+        "--save",
+        metavar="PATH",
+        type=Path,
+        help="write the fitted result as netCDF (read it back with pm_birl.load)",
+    )
 
     study = sub.add_parser(
         "study",
@@ -375,6 +384,26 @@ def _study_figures(result, out: Path) -> list[Path]:
     return paths
 
 
+def _save_result(result, path: Path, *, card: Path) -> Path:
+    """Save the fit of an experiment's result with the card that produced it."""
+    from pm_birl.fitting.result import FitResult
+
+    fit = getattr(result, "fit", None)  # a navigation result holds its TrajectoryFit
+    idata = result.idata if fit is None else fit.idata
+    method = result.experiment.fit_method if fit is None else fit.method
+    config = {
+        "card": str(card),
+        "card_text": card.read_text(),
+        "experiment": result.experiment.to_dict(),
+    }
+    diagnosis = getattr(result, "diagnosis", None)
+    if fit is not None and "sample_stats" in idata.children:  # as run_experiment does
+        from pm_birl.diagnostics import diagnose
+
+        diagnosis = diagnose(idata, var_names="w")
+    return FitResult(idata, diagnosis, method, result.seconds, config=config).save(path)
+
+
 def _run(args: argparse.Namespace) -> int:
     import matplotlib
 
@@ -401,7 +430,8 @@ def _run(args: argparse.Namespace) -> int:
         card = read_card(args.card)
         exp = card.experiment
         png = args.png if args.png is not None else card.png
-    for path in (args.json, png):  # fail before the fit, not after it
+    save = getattr(args, "save", None)  # fit only
+    for path in (args.json, png, save):  # fail before the fit, not after it
         if path is not None and not path.parent.is_dir():
             raise OSError(
                 f"cannot write {str(path)!r}: directory {str(path.parent)!r} does not exist"
@@ -418,6 +448,8 @@ def _run(args: argparse.Namespace) -> int:
     else:
         result = run_experiment(exp, progressbar=resolve(args.progress))
         _report(result, json_path=args.json, png_path=png)
+    if save is not None:
+        print(f"wrote {_save_result(result, save, card=args.card)}")
     return 0
 
 
