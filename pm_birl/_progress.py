@@ -17,14 +17,16 @@ fit, a navigation experiment, a study's tasks, the CLI's commands) opens its bar
 How a shown bar is drawn:
 
 - **terminal**: one rich live display on stderr. A bar opened inside another (the graph
-  inside a navigation experiment) is a second line of the same display, and leaves it for
-  a line above when it closes; ``print`` and logging to ``sys.stderr`` go above it.
+  inside a navigation experiment) is a second line of the same display while it is open;
+  the outermost bar's last state stays on screen. ``print`` and logging to
+  ``sys.stderr`` go above the display.
 - **Jupyter with ipywidgets** (``pip install pm_birl[jupyter]``): the same display as a
-  live output widget.
-- **Jupyter without ipywidgets**: the innermost open bar as one line redrawn in place
-  (a carriage return, which notebooks honour) at most every :data:`REDRAW_INTERVAL_S`
-  seconds; rich's own live display would need ipywidgets there.
-- **not a terminal, asked for**: text lines, as above.
+  live output widget, replaced at the end by the outermost bar's last state as text (so a
+  notebook saved with its outputs keeps one line per bar).
+- **Jupyter without ipywidgets**: one line, redrawn in place after a carriage return
+  (which notebooks honour) at most every :data:`REDRAW_INTERVAL_S` seconds, showing the
+  innermost open bar; rich's own live display would need ipywidgets there.
+- **not a terminal, asked for**: text lines, as above, of every bar.
 
 Another library's live display (PyMC's sampler bar, which draws on its own console) must
 not draw while ours does in a terminal: wrap it in :func:`suspended`.
@@ -175,7 +177,7 @@ class _Display:
             return
         self.last[task_id] = now
         if self.mode == OVERWRITE:
-            sys.stderr.write("\r" + self.text(task_id))
+            sys.stderr.write("\r" + self.text(task_id).ljust(TEXT_WIDTH))
             self.line_open = True
         else:
             sys.stderr.write(self.text(task_id) + "\n")
@@ -295,26 +297,22 @@ def progress_bar(
         display.open.append(task)
         if display.mode == LIVE and outer is None:
             display.progress.start()
-        if display.mode == OVERWRITE:
-            display.end_line()  # the outer bar keeps the line it had
     try:
         yield Bar(display, task)
     finally:
         with _LOCK:
             display.draw(task, force=True)
-            display.end_line()
             display.open.remove(task)
-            if display.mode == LIVE and display.open:
-                # a finished inner bar leaves the live display for a line above it, so
-                # that the display holds the open bars only
-                row = display.row(task)
+            if display.open:  # an inner bar: it goes, the outer one shows again
                 display.progress.remove_task(task)
-                display.progress.console.print(row)
-            if not display.open:
+                if display.mode == OVERWRITE:
+                    display.draw(display.open[-1], force=True)
+            else:
+                display.end_line()
                 if display.mode == LIVE:
                     progress = display.progress
                     progress.stop()
-                    if progress.live.transient:
+                    if progress.live.transient:  # Jupyter: the widget went, a text row stays
                         progress.console.print(progress.make_tasks_table(progress.tasks))
                 _DISPLAY = None
 

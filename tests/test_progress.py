@@ -86,21 +86,28 @@ def test_notebook_without_ipywidgets_redraws_one_line(capsys, monkeypatch):
             inner.advance()
         outer.advance()
     err = capsys.readouterr().err
-    lines = err.split("\n")
-    # each bar has its line, redrawn after a carriage return; the inner bar starts a new
-    # line and the outer one takes a fresh line after it
-    assert lines[0].startswith("\router") and "1/2" in lines[0]
-    assert lines[1].startswith("\rinner") and lines[1].count("\r") == 3  # 1/2, 2/2, close
-    assert lines[2].startswith("\router") and "2/2" in lines[2].rsplit("\r", 1)[-1]
-    assert lines[-1] == ""  # the last line is finished
+    # one line for the outermost bar, redrawn after each carriage return with the state of
+    # the innermost open bar, finished by one newline
+    assert err.endswith("\n") and err.count("\n") == 1
+    shown = [part.rstrip() for part in err[:-1].split("\r")[1:]]
+    assert [part.split()[0] + " " + re.search(r"\d/2", part).group() for part in shown] == [
+        "outer 1/2",
+        "inner 1/2",
+        "inner 2/2",
+        "inner 2/2",  # its closing state
+        "outer 1/2",  # the outer bar shows again
+        "outer 2/2",
+        "outer 2/2",  # its closing state
+    ]
 
 
 TERMINAL_SCRIPT = """
-import logging, sys
+import sys, time
 from pm_birl._progress import progress_bar, suspended
 with progress_bar("outer step", total=2) as outer:  # progressbar=None: shown in a terminal
     with progress_bar("inner step", total=3) as inner:
-        for _ in range(3):
+        for _ in range(3):  # long enough for the display's refreshes (4 a second)
+            time.sleep(0.5)
             inner.advance()
     with suspended():
         print("ANOTHER BAR HERE", file=sys.stderr, flush=True)
@@ -139,8 +146,11 @@ def test_drawn_live_in_a_terminal():
     assert proc.returncode == 0, shown
     assert proc.stdout == b""
     assert "\x1b[?25l" in shown  # rich's live display hides the cursor while it draws
-    assert "outer step" in shown and "inner step" in shown and "3/3" in shown
-    assert "ANOTHER BAR HERE" in shown and "2/2" in shown
+    assert "outer step" in shown and "inner step" in shown
+    assert "ANOTHER BAR HERE" in shown
+    # the display's last state: the outer bar alone, at its end (the inner bar has gone)
+    last = shown.rsplit("ANOTHER BAR HERE", 1)[1]
+    assert "outer step" in last and "2/2" in last and "inner step" not in last
 
 
 def test_suspended_without_a_bar_is_harmless(capsys):
