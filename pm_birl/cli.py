@@ -4,7 +4,7 @@
 
     pm-birl [-v] demo [--seed N] [--draws N] [--tune N] [--chains N]
                       [--json PATH] [--png PATH] [--progress | --no-progress]
-    pm-birl [-v] fit CARD [--json PATH] [--png PATH] [--progress | --no-progress]
+    pm-birl [-v] fit CARD [--json PATH] [--png PATH] [--save PATH] [--progress | --no-progress]
     pm-birl [-v] study CARD [--out DIR] [--scheduler ADDRESS] [--workers N]
                             [--retry-failed] [--progress | --no-progress] [--figures]
     pm-birl [-v] calibrate CARD [--out DIR] [--scheduler ADDRESS] [--workers N]

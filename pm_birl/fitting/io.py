@@ -20,8 +20,8 @@ lists, dicts) are written as JSON strings, and their names are listed (as JSON) 
 attribute ``pm_birl_json_attrs`` of the same group or variable, so :func:`load` gives them
 back as they were.
 
-Format versions
----------------
+**Format versions.**
+
 * **0**: a result's DataTree written as it is (``idata.to_netcdf(path,
   engine="h5netcdf")``, e.g. the DataTree of ``pymc.sample`` on a pm_birl model), before
   pm_birl could save; read with the method from ``idata.attrs["method"]`` (or
