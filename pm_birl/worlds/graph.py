@@ -542,7 +542,7 @@ class ControllerGraph:
         return (
             f"{type(self).__name__}(n_states={self.n_states}, n_actions={self.n_actions}, "
             f"n_features={self.n_features}, n_goals={len(self._goal_idx)}, "
-            f"discount={self.discount}, features={list(self.feature_names)})"
+            f"discount={self.discount}, features=[{format_labels(self.feature_names)}])"
         )
 
     # --- lazy graph -----------------------------------------------------------------

@@ -265,6 +265,9 @@ def test_feature_names_name_the_features_and_the_model_coords():
     model = pm_birl.boltzmann_model(world, demos)
     assert list(model.coords["feature"]) == names
     assert list(model.coords["action"]) == list(GridWorld.ACTIONS)
+    trajs = pm_birl.rollouts(world, [1.0, -1.0, 0.5], n_trajectories=4, horizon=4, rng=0)
+    prefs = pm_birl.rank_by_return(trajs, [1.0, -1.0, 0.5], world)
+    assert list(pm_birl.preference_model(world, prefs).coords["feature"]) == names
     # the same layout and arrays as the unnamed world
     plain = GridWorld(size=3, n_features=3, seed=0)
     assert np.array_equal(plain.cell_type, world.cell_type)

@@ -109,6 +109,7 @@ def test_toy_text_environments(env_id, make_kwargs, shape, n_goals, actions):
     world = ControllerGraph.from_gymnasium(env)
     assert (world.n_states, world.n_actions) == shape
     assert len(world.goals) == n_goals and world.action_names[0] == actions
+    assert f"... ({world.n_states} in all)]" in repr(world)  # the names, truncated
     P = env.unwrapped.P
     # every live transition of the environment is the world's (duplicates summed)
     mdp = world.mdp
