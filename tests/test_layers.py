@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parents[1] / "pm_birl"
 LAYERS = {
     "errors": 0,
     "_validation": 1,
+    "_numba_cache": 1,
     "_progress": 1,
     "mdp": 2,
     "planning": 3,

@@ -23,6 +23,8 @@ import numba
 from numba import types
 from numba.extending import intrinsic
 
+import pm_birl._numba_cache  # noqa: F401  (numba's cache folder for these kernels)
+
 __all__ = [
     "AVAILABLE",
     "make_key",

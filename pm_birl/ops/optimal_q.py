@@ -27,6 +27,7 @@ from pytensor.graph import Apply, Op
 from pytensor.link.numba.dispatch.basic import numba_njit, register_funcify_and_cache_key
 from pytensor.tensor.type import tensor
 
+from pm_birl._numba_cache import kernel_digest  # also numba's cache folder for the kernels
 from pm_birl._validation import check_discount, check_int, check_positive
 from pm_birl.errors import WorldError
 from pm_birl.mdp import CompiledMDP, MDPArrays
@@ -248,7 +249,8 @@ def _numba_funcify_optimal_q(op: OptimalQ, node=None, **kwargs):
         return Q, psi
 
     props = f"{discount!r}_{use_cache}_{dense_max}_{tol!r}_{key}"
-    cache_key = f"pm_birl.OptimalQ_{policy_cache.SOLVE_SYMBOL}_{props}"
+    # kernel_digest: the helpers inlined here (_check_shapes, raise_world_error) change it too
+    cache_key = f"pm_birl.OptimalQ_{policy_cache.SOLVE_SYMBOL}_{props}_{kernel_digest()}"
     return optimal_q_numba, cache_key
 
 

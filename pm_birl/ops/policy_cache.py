@@ -30,6 +30,7 @@ import numba
 import numpy as np
 from numba import types
 
+import pm_birl._numba_cache  # noqa: F401  (numba's cache folder for these kernels)
 from pm_birl import mdp as _mdp
 from pm_birl.mdp import MDPArrays
 from pm_birl.ops import _tls

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+import pm_birl._numba_cache  # noqa: F401  (numba's cache folder for these kernels)
 from pm_birl._validation import MAX_MAGNITUDE
 from pm_birl.errors import WorldError
 from pm_birl.mdp import ROW_SUM_TOL

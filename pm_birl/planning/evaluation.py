@@ -18,6 +18,8 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+import pm_birl._numba_cache  # noqa: F401  (numba's cache folder for these kernels)
+
 __all__ = [
     "SolverSettings",
     "converged",

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+import pm_birl._numba_cache  # noqa: F401  (numba's cache folder for these kernels)
 from pm_birl.planning.evaluation import (
     SolverSettings,
     converged,

@@ -30,6 +30,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+import pm_birl._numba_cache  # noqa: F401  (numba's cache folder for these kernels)
 from pm_birl.planning.kernels import warm_start
 
 __all__ = [

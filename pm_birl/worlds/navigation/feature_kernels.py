@@ -11,6 +11,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+import pm_birl._numba_cache  # noqa: F401  (numba's cache folder for these kernels)
+
 __all__ = ["rates_kernel", "trapezoid"]
 
 
