@@ -303,7 +303,8 @@ def posterior_evd(
     var_name : str, default "w"
     n_draws : int or None, default 200
         Score this many draws, evenly spaced over the chain-major flattened draws (each
-        costs one planner solve and one policy evaluation); None scores every draw.
+        are solved in one compiled call, :func:`pm_birl.planning.policy_values`, each
+        warm-started from the previous one's policy); None scores every draw.
     start_states : array_like of int, optional
         States the EVDs average over; ``mdp.start_states`` by default.
 
@@ -337,10 +338,9 @@ def posterior_evd(
             "normalized EVD is undefined for this `w_true`: the uniform random policy is as "
             f"good as the optimal one from the start states (value gap {denom:.3g})"
         )
-    evd = np.empty(index.size)
-    for i, d in enumerate(index):
-        v_d = planning.policy_evaluation(mdp, planning.optimal_policy(mdp, draws[d]), w_true)
-        evd[i] = _mean_gap(v_opt, v_d, starts)
+    # every scored draw in one compiled call: warm-started from the previous draw's policy
+    values, _, _ = planning.policy_values(mdp, draws[index], w_true)
+    evd = np.array([_mean_gap(v_opt, v_d, starts) for v_d in values])
     for arr in (evd, index):
         arr.setflags(write=False)
     nevd = evd / denom

@@ -41,6 +41,7 @@ __all__ = [
     "successor_features",
     "boltzmann_policy",
     "uniform_policy",
+    "policy_values",
 ]
 
 #: Worlds with at most this many states are evaluated by a dense LU solve; larger ones by
@@ -283,3 +284,6 @@ def uniform_policy(world) -> np.ndarray:
     m = mdp.action_mask.astype(np.float64)
     n = m.sum(axis=1, keepdims=True)
     return np.divide(m, n, out=np.zeros_like(m), where=n > 0)
+
+
+from pm_birl.planning.batch import policy_values  # noqa: E402  (batch uses as_mdp above)
