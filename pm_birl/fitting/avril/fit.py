@@ -19,6 +19,7 @@ import pytensor
 import xarray as xr
 from pymc.variational.updates import adam
 
+from pm_birl._progress import progress_bar
 from pm_birl._validation import check_int, check_positive, check_real, check_seed
 from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.errors import DemonstrationError, ParameterError, WorldError
@@ -78,12 +79,6 @@ def _tabular_w_gaussian(
 
 
 # --- the fit ----------------------------------------------------------------------------
-def _progress(progressbar: bool):
-    from rich.progress import Progress
-
-    return Progress(disable=not progressbar)
-
-
 def avril(
     world,
     demos: Demonstrations,
@@ -229,13 +224,12 @@ def avril(
 
     trace = np.empty(n_steps)
     path = np.empty((n_steps, K)) if reward == "linear" else None
-    with _progress(progressbar) as progress:
-        task = progress.add_task("AVRIL", total=n_steps)
+    with progress_bar("AVRIL", total=n_steps, progressbar=progressbar) as bar:
         for t in range(n_steps):
             trace[t] = step()
             if path is not None:
                 path[t] = mu_sh.get_value(borrow=True)
-            progress.update(task, advance=1)
+            bar.advance()
     if not np.isfinite(trace[-1]):
         raise ParameterError(
             f"AVRIL's loss is {trace[-1]} after {n_steps} steps: lower `learning_rate` "
