@@ -279,6 +279,7 @@ def build_navigation_graph(
             samples_per_round=samples_per_round, max_rounds=max_rounds,
             max_edges=max_edges, demo_spacing=demo_spacing, n_initial=n_initial,
         )  # fmt: skip
+        bar.update(info=f"{rounds} rounds, {len(b.edges)} controllers")
     logger.info(
         "navigation graph: %d vertices sampled, %d controllers kept of %d simulated, %d rounds",
         len(b.poses), len(b.edges), b.n_candidates, rounds,
