@@ -50,6 +50,8 @@ def write(tmp_path, text: str) -> Path:
          ["method", "policy_walk", "preference"]),
         ("[model]\nlikelihood = 'preference'\n[calibration]\nvariant = 'wrong_discount'\n",
          ["variant", "wrong_discount", "preference"]),
+        ("[model]\nlikelihood = 'trajectory'\n[calibration]\nvariant = 'drop_half'\n",
+         ["calibration.variant", "drop_half", "trajectory", "one expert choice"]),
         ("[model]\nlikelihood = 'boltzmann'\nmethod = 'policy_walk'\n"
          "[calibration]\nvariant = 'no_likelihood'\n", ["no_likelihood", "nuts"]),
         ("[model]\nlikelihood = 'boltzmann'\n[calibration]\nfit_discount = 0.5\n",
@@ -100,3 +102,16 @@ def test_simulation_ids_ignore_n_and_name():
     assert [s.id for s in a] == [s.id for s in b[:3]]
     assert len({s.id for s in b}) == 5
     assert not {s.id for s in a} & {s.id for s in c}
+
+
+def test_the_trajectory_card_buys_information_per_choice():
+    """One expert choice per simulation carries at most log(n_trajectories) nats: the
+    shipped card's 128 long candidates on a 5x5 world where the discount matters are what
+    let the power check catch a wrong beta and a wrong discount at N = 200
+    (docs/calibration.md); 8 short ones on a 3x3 world caught only the dropped likelihood."""
+    card = load_calibration(MODELS / "calibrate-trajectory.toml")
+    assert card.data_size == 1 and card.n_trajectories >= 100 and card.horizon >= 10
+    assert (card.size, card.discount) == (5, 0.95)
+    assert card.replace(variant="wrong_discount").fit_world_discount == 0.475
+    with pytest.raises(ParameterError, match="one expert choice"):
+        card.replace(variant="drop_half")

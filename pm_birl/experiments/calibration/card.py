@@ -11,7 +11,7 @@ not be uniform):
 * ``"wrong_discount"``: the fit plans with ``fit_discount`` instead of the world's discount
   (Boltzmann and trajectory likelihoods);
 * ``"drop_half"``: the fit silently sees only the first half of the data (Boltzmann pairs,
-  preference pairs);
+  preference pairs; not the trajectory likelihood, whose simulation is one expert choice);
 * ``"no_likelihood"``: the fit drops the likelihood and samples the prior (NUTS only).
 
 A calibration card is a TOML file::
@@ -189,6 +189,14 @@ class Calibration(Config):
             raise ParameterError(
                 f"`method` = {self.method!r} cannot fit the {self.likelihood!r} likelihood in "
                 f"a calibration: expected one of {list(allowed)}"
+            )
+        if self.variant == "drop_half" and self.likelihood == "trajectory":
+            raise ParameterError(
+                "`variant` = 'drop_half' does not apply to the 'trajectory' likelihood: a "
+                "simulation has one expert choice (the model shares its generated set between "
+                "expert trajectories, so a second choice could not be stored exactly), and "
+                "there is no half of one choice to drop; expected one of "
+                f"{[v for v, lk in _VARIANT_LIKELIHOODS.items() if 'trajectory' in lk]}"
             )
         if self.likelihood not in _VARIANT_LIKELIHOODS[self.variant]:
             raise ParameterError(
