@@ -3,10 +3,10 @@
 The same test (chi-square and simultaneous ECDF per quantity, Holm over the quantities,
 alpha = 0.05) at the same N on the shipped cards: each deliberately wrong fit -- twice the
 simulating beta, a wrong discount, half the data silently dropped, the likelihood dropped
--- must be rejected, and the right fit must not be. Every shipped card must pass; the
-trajectory card's one expert choice per simulation is too little information to catch a
-wrong beta or discount at N = 200 (measured, docs/calibration.md), so only its dropped
-likelihood is asserted caught.
+-- must be rejected, and the right fit must not be. Every shipped card must pass. The
+trajectory card has one expert choice per simulation (the model shares its generated set),
+so it buys the information with 128 candidates of 12 steps on a 5x5 world of discount 0.95
+(docs/calibration.md); its ``drop_half`` does not apply (no half of one choice to drop).
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ CARDS = {
 VARIANTS = (
     [("boltzmann", v) for v in ("double_beta", "wrong_discount", "drop_half", "no_likelihood")]
     + [("preference", v) for v in ("double_beta", "drop_half", "no_likelihood")]
-    + [("trajectory", "no_likelihood"), ("policywalk", "double_beta"), ("policywalk", "drop_half")]
+    + [("trajectory", v) for v in ("double_beta", "wrong_discount", "no_likelihood")]
+    + [("policywalk", "double_beta"), ("policywalk", "drop_half")]
 )
 
 

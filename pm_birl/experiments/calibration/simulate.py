@@ -25,8 +25,12 @@ the observations are conditioned on, is drawn outside the model, independently o
 * **trajectory**: ``n_trajectories`` random rollouts as the candidates; the simulator draws
   which one the expert chose, ``Categorical(beta zeta(xi; w))`` -- the chosen one becomes
   the expert trajectory, the others the generated ones. One expert trajectory per
-  simulation: the model shares its generated set between expert trajectories, so a second
-  choice could not be stored exactly.
+  simulation: the model shares its generated set ``G`` between expert trajectories, and
+  each row observes that its expert trajectory beat the whole of ``G``; a second expert
+  choosing among its own ``{xi_e} + G`` picks a member of ``G`` with positive probability,
+  and "a generated one won" is no row of this model, so a second choice could not be
+  stored exactly. A simulation thus carries at most ``log(n_trajectories)`` nats; the
+  shipped card buys its power with many long candidates (docs/calibration.md).
 """
 
 from __future__ import annotations
