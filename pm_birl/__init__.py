@@ -7,7 +7,8 @@ model (:func:`boltzmann_model`, :func:`preference_model`, :func:`trajectory_mode
 it with ``pm.sample()`` or :func:`fit` (NUTS, :class:`PolicyWalk`, MAP, ADVI, :func:`avril`;
 :meth:`FitResult.save` and :func:`load` keep a result);
 the iterative trajectory-sample fit is :func:`fit_trajectory_birl`. Check the fit with
-:func:`diagnose` and :mod:`pm_birl.metrics`.
+:func:`diagnose` and :mod:`pm_birl.metrics`; rank fits of different likelihoods on
+held-out demonstrations with :func:`compare`.
 
 Every public name is imported on first use (PEP 562), so ``import pm_birl`` loads no
 PyMC, numba kernels, experiments or plotting until they are needed.
@@ -57,6 +58,7 @@ _LAZY_NAMES = {
     "avril": "pm_birl.fitting.avril",
     "TrajectoryFit": "pm_birl.fitting.trajectory",
     "fit_trajectory_birl": "pm_birl.fitting.trajectory",
+    "compare": "pm_birl.metrics.compare",
 }
 #: Public submodules, imported on first attribute access.
 _LAZY_MODULES = ("data", "experiments", "metrics", "planning", "plotting", "worlds", "testing")
@@ -104,6 +106,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from pm_birl.likelihoods import boltzmann_model, preference_model, trajectory_model
     from pm_birl.likelihoods.swap import swap_data
     from pm_birl.mdp import CompiledMDP
+    from pm_birl.metrics.compare import compare
     from pm_birl.planning import optimal_policy, optimal_q
     from pm_birl.worlds import ControllerGraph, GridWorld
     from pm_birl.worlds.navigation import NavigationGraph, Scene, build_navigation_graph

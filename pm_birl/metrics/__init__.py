@@ -16,8 +16,22 @@ In :mod:`~pm_birl.metrics.posterior`:
 * :func:`posterior_metrics`, all of them at the posterior mean of ``w``;
 * :func:`posterior_evd`, the normalised EVD of the optimal policy of each posterior draw;
 * :func:`policy_return_var`, the posterior mean and value-at-risk of a policy's return.
+
+In :mod:`~pm_birl.metrics.compare`:
+
+* :func:`compare` (also ``pm_birl.compare``), ``az.compare``'s table of several fits, of any
+  likelihood, scored on one held-out Boltzmann predictive at a fixed ``beta``;
+* :func:`held_out_log_likelihood` (a fit's DataTree of held-out log-likelihoods, dims
+  ``chain, draw, held_out_obs``) and :func:`held_out_elpd` (its elpd, as ArviZ's
+  :class:`HeldOutELPD`).
 """
 
+from pm_birl.metrics.compare import (
+    HeldOutELPD,
+    compare,
+    held_out_elpd,
+    held_out_log_likelihood,
+)
 from pm_birl.metrics.posterior import (
     PolicyRisk,
     PosteriorEVD,
@@ -45,4 +59,8 @@ __all__ = [
     "policy_return_var",
     "PosteriorEVD",
     "posterior_evd",
+    "compare",
+    "held_out_log_likelihood",
+    "held_out_elpd",
+    "HeldOutELPD",
 ]
