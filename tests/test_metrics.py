@@ -417,6 +417,10 @@ def test_public_api():
         "policy_return_var",
         "PosteriorEVD",
         "posterior_evd",
+        "compare",
+        "held_out_log_likelihood",
+        "held_out_elpd",
+        "HeldOutELPD",
     }
 
 
