@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import xarray as xr
-from arviz_stats.utils import ELPDData
+from arviz_stats import ELPDData
 from scipy.special import logsumexp
 
 from pm_birl import planning
