@@ -6,6 +6,12 @@
 diagnostics (:func:`arviz_stats.rhat`, :func:`arviz_stats.ess`) over every element of the
 chosen variables to the worst values, the number of divergent transitions and the
 verdict ``ok``.
+
+The verdict is a tri-state: ``ok`` is True (passed), False (failed) or None (not
+applicable). Convergence diagnostics describe Markov chains; a point estimate (MAP) or
+independent draws from a fitted approximation (ADVI, AVRIL) have none, and
+:func:`diagnose` says so, with the reason in ``Diagnosis.reason``, instead of reporting a
+failure (:data:`NOT_APPLICABLE` lists why, per method).
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ import xarray as xr
 from pm_birl._validation import check_positive, check_real
 from pm_birl.errors import ParameterError
 
-__all__ = ["Diagnosis", "diagnose", "TAIL_PROB"]
+__all__ = ["NOT_APPLICABLE", "Diagnosis", "diagnose", "TAIL_PROB"]
 
 #: Quantiles of the tail ESS: ``min(ESS(q_0.05), ESS(q_0.95))`` (Vehtari et al., 2021).
 #: ArviZ 1.3's default for ``method="tail"`` is ``rcParams["stats.ci_prob"]`` (0.89,
@@ -31,6 +37,31 @@ __all__ = ["Diagnosis", "diagnose", "TAIL_PROB"]
 TAIL_PROB = (0.05, 0.95)
 
 _SAMPLE_DIMS = ("chain", "draw")
+
+#: Why convergence diagnostics do not apply to a method's result, by the method that
+#: :func:`pm_birl.fit` records in ``posterior.attrs["method"]``; a posterior flagged
+#: ``attrs["point_estimate"] = True`` of another method gets the ``"map"`` reason.
+NOT_APPLICABLE = {
+    "map": (
+        "a point estimate (one optimum, not draws from the posterior): R-hat, ESS and "
+        "divergences describe Markov chains"
+    ),
+    "advi": (
+        "independent draws from a fitted variational approximation: R-hat and ESS would "
+        "only describe those draws, not how well q fits the posterior (check the loss "
+        "trace)"
+    ),
+    "avril": (
+        "independent draws from AVRIL's fitted variational approximation: R-hat and ESS "
+        "would only describe those draws, not how well q fits the posterior (check "
+        "idata['optimization']['loss'])"
+    ),
+}
+
+#: How the divergences row reads when ``sample_stats`` has no ``diverging``.
+_NO_DIVERGENCE_STAT = {
+    "policy_walk": "PolicyWalk is a Metropolis walk: no divergent transitions to count",
+}
 
 
 @dataclass(frozen=True, repr=False)
@@ -53,12 +84,17 @@ class Diagnosis:
         Number of chains.
     n_draws : int
         Draws per chain.
-    ok : bool
-        ``rhat_max < rhat_threshold`` and both ESS ``>= ess_threshold`` and no
-        divergences. False when a diagnostic is NaN.
+    ok : bool or None
+        The verdict, a tri-state. True: ``rhat_max < rhat_threshold`` and both ESS
+        ``>= ess_threshold`` and no divergences. False: some check failed (also when a
+        diagnostic is NaN). None: **not applicable**, because the result has no Markov
+        chains to diagnose (a MAP point estimate, ADVI or AVRIL draws; see ``reason``);
+        the diagnostics are then NaN and ``failures`` is empty. ``if d.ok:`` therefore
+        holds only for a passed check; test ``d.applicable`` or ``d.verdict`` to tell a
+        failure from a result without a diagnosis.
     has_divergence_stat : bool
-        Whether ``sample_stats["diverging"]`` exists (False for example for MAP or
-        variational results, whose ``divergences`` is then reported as 0).
+        Whether ``sample_stats["diverging"]`` exists (False for example for PolicyWalk or
+        other Metropolis samplers, whose ``divergences`` is then reported as 0).
     rhat_threshold : float
         The ``rhat_max`` argument of :func:`diagnose`.
     ess_threshold : float
@@ -70,6 +106,11 @@ class Diagnosis:
     n_constant : int
         Elements whose draws are all equal (for example a Deterministic fixed at 0);
         their R-hat and ESS are meaningless and they are left out of every extreme.
+    method : str or None
+        The fitting method the posterior records (``posterior.attrs["method"]``, set by
+        :func:`pm_birl.fit`); None for a plain :func:`pymc.sample` result.
+    reason : str or None
+        Why the diagnostics do not apply (when ``ok`` is None); None otherwise.
     """
 
     rhat_max: float
@@ -78,7 +119,7 @@ class Diagnosis:
     divergences: int
     n_chains: int
     n_draws: int
-    ok: bool
+    ok: bool | None
     has_divergence_stat: bool = True
     rhat_threshold: float = 1.01
     ess_threshold: float = 400.0
@@ -87,10 +128,26 @@ class Diagnosis:
     ess_bulk_worst: str | None = None
     ess_tail_worst: str | None = None
     n_constant: int = 0
+    method: str | None = None
+    reason: str | None = None
+
+    @property
+    def applicable(self) -> bool:
+        """Whether convergence diagnostics apply to the result (``ok`` is not None)."""
+        return self.ok is not None
+
+    @property
+    def verdict(self) -> str:
+        """``"ok"``, ``"failed"`` or ``"not applicable"``."""
+        if self.ok is None:
+            return "not applicable"
+        return "ok" if self.ok else "failed"
 
     @property
     def failures(self) -> tuple[str, ...]:
-        """One line per failed check; empty when ``ok``."""
+        """One line per failed check; empty when ``ok`` or not applicable."""
+        if self.ok is None:
+            return ()
         out = []
         if not self.rhat_max < self.rhat_threshold:
             out.append(f"R-hat max {_fmt(self.rhat_max)} is not < {self.rhat_threshold:g}")
@@ -154,8 +211,12 @@ class Diagnosis:
                 value = tuple(str(v) for v in value)
             elif name in ("divergences", "n_chains", "n_draws", "n_constant"):
                 value = int(value)
-            elif name in ("ok", "has_divergence_stat"):
+            elif name == "ok":
+                value = None if value is None else bool(value)
+            elif name == "has_divergence_stat":
                 value = bool(value)
+            elif name in ("method", "reason", "rhat_worst", "ess_bulk_worst", "ess_tail_worst"):
+                value = None if value is None else str(value)
             kwargs[name] = value
         return cls(**kwargs)
 
@@ -165,8 +226,14 @@ class Diagnosis:
             mark = "ok  " if passed else "FAIL"
             return f"  {mark} {label:<13} {value:>10}{where}  ({rule})"
 
-        verdict = "ok" if self.ok else "FAILED"
         chains = "chain" if self.n_chains == 1 else "chains"
+        if self.ok is None:
+            of = f"method {self.method!r}" if self.method else "this result"
+            return (
+                f"Diagnosis: not applicable -- {of}, {self.n_chains} {chains} x "
+                f"{self.n_draws} draws, variables {list(self.var_names)}\n  {self.reason}"
+            )
+        verdict = "ok" if self.ok else "FAILED"
         head = (
             f"Diagnosis: {verdict} -- {self.n_chains} {chains} x {self.n_draws} draws, "
             f"variables {list(self.var_names)}"
@@ -205,15 +272,11 @@ class Diagnosis:
                 row("divergences", str(self.divergences), None, self.divergences == 0, "must be 0")
             )
         else:
-            lines.append(
-                row(
-                    "divergences",
-                    "n/a",
-                    None,
-                    True,
-                    "no sample_stats 'diverging' (e.g. MAP/VI); counted as 0",
-                )
+            why = _NO_DIVERGENCE_STAT.get(
+                self.method or "",
+                "the sampler records no sample_stats 'diverging' (e.g. Metropolis)",
             )
+            lines.append(row("divergences", "n/a", None, True, f"{why}; counted as 0"))
         if self.n_constant:
             lines.append(f"  note: {self.n_constant} constant elements were left out")
         return "\n".join(lines)
@@ -335,6 +398,32 @@ def _divergences(idata: xr.DataTree) -> tuple[int, bool]:
     return int(np.asarray(stats["diverging"].values, dtype=bool).sum()), True
 
 
+def _flag(value: Any) -> bool:
+    """An attrs flag as bool: True, 1 or "True" (as a netCDF round trip may leave it)."""
+    if isinstance(value, str):
+        return value.strip().lower() in ("true", "1")
+    try:
+        return bool(np.asarray(value).item())
+    except (TypeError, ValueError):
+        return False
+
+
+def _method(idata: xr.DataTree) -> tuple[str | None, str | None]:
+    """The fitting method the result records, and why diagnostics do not apply (or None)."""
+    attrs = {**idata.attrs, **idata["posterior"].attrs}
+    method = attrs.get("method")
+    method = None if method is None else str(method)
+    if method is None and "sample_stats" in idata.children:
+        stats = idata["sample_stats"].data_vars
+        if "n_resolves" in stats and "policy_changed" in stats:  # PolicyWalk's own stats
+            method = "policy_walk"
+    if method in NOT_APPLICABLE:
+        return method, NOT_APPLICABLE[method]
+    if _flag(attrs.get("point_estimate", False)):
+        return method, NOT_APPLICABLE["map"]
+    return method, None
+
+
 def diagnose(
     idata: Any,
     *,
@@ -378,7 +467,9 @@ def diagnose(
     -------
     Diagnosis
         Prints as a multi-line table that marks each failed check; ``to_dict()`` for
-        JSON.
+        JSON. Its ``ok`` is True (passed), False (failed) or None (not applicable: a
+        MAP, ADVI or AVRIL result, see :data:`NOT_APPLICABLE`; it prints "not
+        applicable" with the reason, never FAILED).
 
     Raises
     ------
@@ -390,6 +481,9 @@ def diagnose(
 
     Notes
     -----
+    A posterior whose ``attrs["method"]`` (or the tree's) is ``"map"``, ``"advi"`` or
+    ``"avril"``, or whose ``attrs["point_estimate"]`` is true, has no Markov chains: its
+    diagnosis is not applicable (``ok`` None, the diagnostics NaN, ``reason`` set).
     Elements whose draws are all equal (a fixed Deterministic) are left out and counted
     in ``n_constant``. Any other NaN diagnostic (fewer than 4 draws; R-hat of a single
     chain) is reported as NaN and fails its check. ArviZ's RuntimeWarnings about those
@@ -399,6 +493,24 @@ def diagnose(
     ess_thr = check_real("ess_min", ess_min, lower=0.0)
     idata = _tree(idata)
     post, names = _posterior(idata, var_names)
+    method, reason = _method(idata)
+    divergences, has_div = _divergences(idata)
+    if reason is not None:
+        return Diagnosis(
+            rhat_max=math.nan,
+            ess_bulk_min=math.nan,
+            ess_tail_min=math.nan,
+            divergences=divergences,
+            n_chains=int(post.sizes["chain"]),
+            n_draws=int(post.sizes["draw"]),
+            ok=None,
+            has_divergence_stat=has_div,
+            rhat_threshold=rhat_thr,
+            ess_threshold=ess_thr,
+            var_names=names,
+            method=method,
+            reason=reason,
+        )
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -410,7 +522,6 @@ def diagnose(
     r_max, r_at = _extreme(rhat, constant, largest=True)
     b_min, b_at = _extreme(ess_bulk, constant, largest=False)
     t_min, t_at = _extreme(ess_tail, constant, largest=False)
-    divergences, has_div = _divergences(idata)
     ok = bool(r_max < rhat_thr and b_min >= ess_thr and t_min >= ess_thr and divergences == 0)
     return Diagnosis(
         rhat_max=r_max,
@@ -428,4 +539,5 @@ def diagnose(
         ess_bulk_worst=b_at,
         ess_tail_worst=t_at,
         n_constant=sum(int(m.sum()) for m in constant.values()),
+        method=method,
     )

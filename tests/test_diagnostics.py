@@ -141,6 +141,68 @@ def test_missing_divergence_stat_counts_as_zero(sample_stats):
     assert "n/a" in repr(d) and "no sample_stats 'diverging'" in repr(d)
 
 
+def _marked(x, **attrs):
+    tree = _tree(x, sample_stats=False)
+    tree["posterior"].attrs.update(attrs)
+    return tree
+
+
+@pytest.mark.parametrize(
+    ("attrs", "method", "words"),
+    [
+        ({"method": "map", "point_estimate": True}, "map", "a point estimate"),
+        ({"point_estimate": True}, None, "a point estimate"),
+        ({"point_estimate": np.int8(1)}, None, "a point estimate"),  # as netCDF stores bools
+        ({"method": "advi", "point_estimate": False}, "advi", "variational approximation"),
+        ({"method": "avril", "point_estimate": False}, "avril", "AVRIL's fitted"),
+    ],
+)
+def test_results_without_markov_chains_are_not_applicable(attrs, method, words):
+    """MAP, ADVI and AVRIL: the tri-state verdict is None, printed as 'not applicable'."""
+    n_chains, n_draws = (1, 1) if attrs.get("point_estimate") else (1, 500)
+    d = diagnose(_marked(_good(n_chains=n_chains, n_draws=n_draws), **attrs))
+    assert d.ok is None and not d.applicable and d.verdict == "not applicable"
+    assert d.method == method and words in d.reason
+    assert d.failures == ()
+    assert math.isnan(d.rhat_max) and math.isnan(d.ess_bulk_min)
+    text = repr(d)
+    assert text.startswith("Diagnosis: not applicable") and "FAIL" not in text
+    assert words in text
+    back = Diagnosis.from_dict(json.loads(json.dumps(d.to_dict(), allow_nan=False)))
+    assert back.ok is None and back.reason == d.reason and back.method == method
+    assert json.loads(json.dumps(d.to_dict()))["ok"] is None
+
+
+def test_mcmc_verdicts_are_true_or_false_and_applicable():
+    good = diagnose(_marked(_good(), method="nuts"))
+    assert good.ok is True and good.applicable and good.verdict == "ok"
+    assert good.method == "nuts" and good.reason is None
+    x = _good(n_chains=2, n_draws=200)
+    x[1] += 10.0
+    bad = diagnose(_marked(x, method="nuts", point_estimate=False))
+    assert bad.ok is False and bad.applicable and bad.verdict == "failed"
+
+
+def test_policy_walk_is_not_called_map_or_vi():
+    """Its divergences row names the Metropolis walk, read from the method or its stats."""
+    by_attr = diagnose(_marked(_good(), method="policy_walk"))
+    stats = {
+        "n_resolves": (("chain", "draw"), np.zeros((4, 1000), dtype=np.int64)),
+        "policy_changed": (("chain", "draw"), np.zeros((4, 1000), dtype=bool)),
+    }
+    by_stats = xr.DataTree.from_dict(
+        {
+            "posterior": xr.Dataset({"x": (("chain", "draw", "feature"), _good())}),
+            "sample_stats": xr.Dataset(stats),
+        }
+    )
+    for d in (by_attr, diagnose(by_stats)):
+        assert d.ok and d.method == "policy_walk" and not d.has_divergence_stat
+        text = repr(d)
+        assert "PolicyWalk is a Metropolis walk" in text
+        assert "MAP" not in text and "VI" not in text
+
+
 def test_single_chain_has_undefined_rhat():
     # e.g. draws from a variational fit: one "chain"
     d = diagnose(_tree(_good(n_chains=1)))
