@@ -338,9 +338,11 @@ def posterior_evd(
             "normalized EVD is undefined for this `w_true`: the uniform random policy is as "
             f"good as the optimal one from the start states (value gap {denom:.3g})"
         )
-    # every scored draw in one compiled call: warm-started from the previous draw's policy
-    values, _, _ = planning.policy_values(mdp, draws[index], w_true)
-    evd = np.array([_mean_gap(v_opt, v_d, starts) for v_d in values])
+    # every scored draw in one compiled call, warm-started from the previous draw's policy;
+    # the truth's own row first, so that a draw with the optimal policy is valued by the
+    # same arithmetic as V* and loses exactly 0
+    values, _, _ = planning.policy_values(mdp, np.vstack([w_true, draws[index]]), w_true)
+    evd = np.array([_mean_gap(values[0], v_d, starts) for v_d in values[1:]])
     for arr in (evd, index):
         arr.setflags(write=False)
     nevd = evd / denom
