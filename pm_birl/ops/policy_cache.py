@@ -4,7 +4,10 @@ For linear rewards ``Q^pi = psi^pi @ w``. If the cached policy ``pi`` is still g
 ``psi^pi @ w`` at a new ``w`` then, by the policy improvement theorem, ``pi`` is optimal
 for ``w`` and ``Q* = psi^pi @ w`` costs one ``S x A x K`` product: nothing is re-solved.
 Otherwise policy iteration restarts from ``pi`` (a warm start, usually one or two
-improvement steps) and the cache takes the new policy and its successor features.
+improvement steps; a Gauss-Seidel evaluation starts from the cached successor features too,
+while the dense and envelope solves of :mod:`pm_birl.planning.evaluation` need no start and
+give a result that depends on the policy alone) and the cache takes the new policy and its
+successor features.
 
 Each thread owns a directory of :data:`N_SLOTS` entries (see :mod:`pm_birl.ops._tls`). An
 entry holds a copy of the world's arrays (the cache key: a hit requires them to be equal,
@@ -263,7 +266,7 @@ def _solve(key, use_cache, m, w, dense_max, tol):
     The world is checked only when it is not in the cache: an entry is used only if its
     arrays equal the world's element by element, and only checked worlds are stored.
     """
-    settings = SolverSettings(dense_max, tol, _MAX_ITER, _MAX_POLICY_ITER)
+    settings = SolverSettings(dense_max, tol, _MAX_ITER, _MAX_POLICY_ITER, _kernels.AUTO)
     S, A, K = m.features.shape
     if not use_cache or key < 0:
         code = check_world(m)

@@ -31,6 +31,7 @@ from pm_birl.planning import kernels
 
 __all__ = [
     "DENSE_MAX_STATES",
+    "SOLVERS",
     "PlanResult",
     "as_mdp",
     "optimal_q",
@@ -44,9 +45,23 @@ __all__ = [
     "policy_values",
 ]
 
-#: Worlds with at most this many states are evaluated by a dense LU solve; larger ones by
-#: Gauss-Seidel sweeps over the sparse arrays. Around 200 states the two cost the same.
+#: Worlds with at most this many states are evaluated by a dense LU solve; larger ones by the
+#: direct solve in the sparse envelope of ``I - gamma P_pi`` or by Gauss-Seidel sweeps,
+#: as the measured cost model of :func:`pm_birl.planning.evaluation.choose_solver` says.
 DENSE_MAX_STATES = 256
+
+#: The evaluations of worlds above ``dense_max_states`` (the ``solver`` argument).
+SOLVERS = {
+    "auto": kernels.AUTO,
+    "direct": kernels.DIRECT,
+    "gauss_seidel": kernels.GAUSS_SEIDEL,
+}
+
+
+def _solver(solver) -> int:
+    if not isinstance(solver, str) or solver not in SOLVERS:
+        raise ParameterError(f"`solver` must be one of {tuple(SOLVERS)}, got {solver!r}")
+    return SOLVERS[solver]
 
 
 @dataclass(frozen=True)
@@ -137,6 +152,7 @@ def policy_iteration(
     dense_max_states: int = DENSE_MAX_STATES,
     max_iter: int = 1_000_000,
     max_policy_iter: int = 10_000,
+    solver: str = "auto",
 ) -> PlanResult:
     """Policy iteration with exact (or ``tol``-accurate) evaluation, warm-started from ``policy``.
 
@@ -148,9 +164,20 @@ def policy_iteration(
     policy : array_like of int, shape (S,), optional
         Starting policy; the first available action of each state by default.
     tol : float
-        Tolerance of the iterative evaluation used when ``S > dense_max_states``.
+        Sup-norm error bound of the Gauss-Seidel evaluation (``S > dense_max_states``); it
+        stops at the residual ``tol * (1 - gamma)``, or at float64's rounding of it where
+        that is smaller (:func:`~pm_birl.planning.evaluation.residual_target`).
     dense_max_states : int
         Largest ``S`` solved with a dense LU factorisation.
+    max_iter : int
+        Most Gauss-Seidel sweeps per evaluation.
+    max_policy_iter : int
+        Most improvement steps.
+    solver : {"auto", "direct", "gauss_seidel"}
+        Evaluation above ``dense_max_states``: the direct solve in the sparse envelope of
+        ``I - gamma P_pi`` (exact, no ``S x S`` array), Gauss-Seidel sweeps, or the cheaper
+        of the two by the measured cost model
+        (:func:`~pm_birl.planning.evaluation.choose_solver`).
 
     Returns
     -------
@@ -162,7 +189,7 @@ def policy_iteration(
     tol = check_positive("tol", tol)
     pi0 = np.zeros(mdp.n_states, dtype=np.int64) if policy is None else _policy(mdp, policy)
     settings = kernels.SolverSettings(
-        int(dense_max_states), tol, int(max_iter), int(max_policy_iter)
+        int(dense_max_states), tol, int(max_iter), int(max_policy_iter), _solver(solver)
     )
     pi, psi, Q, n = kernels.policy_iteration(mdp.arrays, w, pi0, settings)
     V = np.where(mdp.terminal, 0.0, Q[np.arange(mdp.n_states), pi])
@@ -205,16 +232,22 @@ def optimal_policy(world, w, **kwargs) -> np.ndarray:
 
 
 def successor_features(
-    world, policy, *, tol: float = 1e-12, dense_max_states: int = DENSE_MAX_STATES
+    world,
+    policy,
+    *,
+    tol: float = 1e-12,
+    dense_max_states: int = DENSE_MAX_STATES,
+    solver: str = "auto",
 ) -> np.ndarray:
     """Successor features ``psi[s, a, k]`` of a deterministic ``policy`` (shape ``(S,)``).
 
-    ``Q^pi = psi @ w`` for every ``w``; ``psi`` is 0 for unavailable pairs and terminal states.
+    ``Q^pi = psi @ w`` for every ``w``; ``psi`` is 0 for unavailable pairs and terminal
+    states. ``tol``, ``dense_max_states`` and ``solver`` as in :func:`policy_iteration`.
     """
     mdp = as_mdp(world)
     pi = _policy(mdp, policy)
     tol = check_positive("tol", tol)
-    settings = kernels.SolverSettings(int(dense_max_states), tol, 1_000_000, 0)
+    settings = kernels.SolverSettings(int(dense_max_states), tol, 1_000_000, 0, _solver(solver))
     return kernels.successor_features(mdp.arrays, pi, settings)
 
 

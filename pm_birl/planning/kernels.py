@@ -25,18 +25,31 @@ import numpy as np
 
 import pm_birl._numba_cache  # noqa: F401  (numba's cache folder for these kernels)
 from pm_birl.planning.evaluation import (
+    AUTO,
+    DIRECT,
+    GAUSS_SEIDEL,
     SolverSettings,
+    choose_solver,
     converged,
     evaluate,
     evaluate_dense,
+    evaluate_envelope,
     evaluate_iterative,
     lift,
+    policy_residual,
     profile_solve,
     successor_features,
 )
 
 __all__ = [
     "SolverSettings",
+    "AUTO",
+    "DIRECT",
+    "GAUSS_SEIDEL",
+    "choose_solver",
+    "evaluate_envelope",
+    "policy_residual",
+    "state_values",
     "backup",
     "greedy",
     "is_greedy",
@@ -208,8 +221,10 @@ def improve(m, Q, pi, atol):
 def tie_tolerance(Q, tol, iterative):
     """Tolerance below which two action values tie in policy improvement.
 
-    ``1e-12 * (1 + max |Q|)`` over the finite entries, plus ``tol`` when the policy values
-    come from the iterative (Gauss-Seidel) evaluation, whose error is bounded by ``tol``.
+    ``1e-12 * (1 + max |Q|)`` over the finite entries, plus ``tol`` when ``iterative``: the
+    world is above ``dense_max_states`` and its policy values may come from Gauss-Seidel,
+    whose error is bounded by ``tol`` (added for the exact envelope solve too, so that the
+    tolerance, and with it the policy found, does not depend on which solver ran).
     """
     S, A = Q.shape
     scale = 0.0
@@ -227,13 +242,33 @@ def tie_tolerance(Q, tol, iterative):
 def policy_iteration(m, w, pi0, settings):
     """Howard's policy iteration for ``R = features @ w``, warm-started from ``pi0``.
 
-    Each step evaluates the successor features of the current policy exactly (dense
-    solve) or to ``settings.tol`` (Gauss-Seidel), and improves greedily with the tie
-    tolerance of :func:`tie_tolerance`, so it terminates at an optimal policy. A ``pi0``
-    entry that is not an available action starts from the first available one.
+    Each step evaluates the successor features of the current policy exactly (dense or
+    envelope solve) or to ``settings.tol`` (Gauss-Seidel, each step warm-started from the
+    previous step's solution), and improves greedily with the tie tolerance of
+    :func:`tie_tolerance`, so it terminates at an optimal policy. A ``pi0`` entry that is
+    not an available action starts from the first available one.
 
     Returns ``(pi, psi, Q, n_steps)`` with ``Q = psi @ w = Q*``.
     """
+    S, K = m.features.shape[0], m.features.shape[2]
+    return _policy_iteration(m, w, pi0, np.zeros((S, K)), settings)
+
+
+@_jit
+def state_values(m, pi, psi):
+    """``X[s, k] = psi[s, pi[s], k]``, the successor features of the states under ``pi`` (0 at
+    terminal states): the solution of ``pi``'s evaluation, to warm-start a nearby one."""
+    S, _, K = psi.shape
+    X = np.zeros((S, K))
+    for s in range(S):
+        if not m.terminal[s]:
+            for k in range(K):
+                X[s, k] = psi[s, pi[s], k]
+    return X
+
+
+@_jit
+def _policy_iteration(m, w, pi0, X0, settings):
     S, A, K = m.features.shape
     pi = pi0.copy()
     for s in range(S):
@@ -242,7 +277,7 @@ def policy_iteration(m, w, pi0, settings):
                 if m.action_mask[s, a]:
                     pi[s] = a
                     break
-    X = np.zeros((S, K))
+    X = X0
     psi = np.zeros((S, A, K))
     Q = np.zeros((S, A))
     steps = 0
@@ -255,7 +290,7 @@ def policy_iteration(m, w, pi0, settings):
         atol = tie_tolerance(Q, settings.tol, iterative)
         if improve(m, Q, pi, atol) == 0:
             break
-    pi, psi, Q = canonical(m, w, pi, psi, Q, settings)
+    pi, psi, Q = _canonical(m, w, pi, psi, Q, X, settings)
     return pi, psi, Q, steps
 
 
@@ -270,9 +305,16 @@ def canonical(m, w, pi, psi, Q, settings):
     draws. Choosing among ties by index makes ``Q*``, and so every draw, a function of
     ``w`` alone: the same seed gives the same draws whatever ran before on the thread
     (chains on 1 or 4 threads, a study task on a reused worker). The canonical policy's
-    successor features are evaluated from zero (one solve, only when ``pi`` was not
-    canonical).
+    successor features are solved again (one solve, only when ``pi`` was not canonical):
+    exactly by the dense and envelope solves, whose result depends on the policy alone, and
+    by Gauss-Seidel warm-started from ``pi``'s own (so only worlds too large for the
+    envelope solve depend, within ``tol``, on where the solve started).
     """
+    return _canonical(m, w, pi, psi, Q, state_values(m, pi, psi), settings)
+
+
+@_jit
+def _canonical(m, w, pi, psi, Q, X0, settings):
     S, A, K = m.features.shape
     atol = tie_tolerance(Q, settings.tol, S > settings.dense_max_states)
     pic = pi.copy()
@@ -292,7 +334,7 @@ def canonical(m, w, pi, psi, Q, settings):
                 break
     if not changed:
         return pi, psi, Q
-    X = evaluate(m, pic, m.features, settings, np.zeros((S, K)))
+    X = evaluate(m, pic, m.features, settings, X0)
     psi = lift(m, X, m.features)
     return pic, psi, q_from_psi(m, psi, w)
 
@@ -307,7 +349,9 @@ def warm_start(m, w, pi, psi, settings):
     optimal at ``w`` (policy improvement theorem) and ``(pi, psi, Q^pi, 0)`` is returned
     with no solve. Otherwise ``pi`` is improved on that ``Q^pi`` (with the same tolerance),
     so that policy iteration starts by evaluating the improved policy, and ``n_steps >= 1``
-    are the improvement steps policy iteration took from there.
+    are the improvement steps policy iteration took from there. Its evaluations start from
+    ``pi``'s own solution (:func:`state_values` of ``psi``): a Gauss-Seidel evaluation of a
+    policy that differs in a few states needs few sweeps; the direct solves need no start.
 
     The returned ``pi``/``psi`` may be the input arrays themselves: callers must not write
     to them. Both the policy cache of :class:`~pm_birl.ops.OptimalQ` and PolicyWalk move
@@ -320,4 +364,4 @@ def warm_start(m, w, pi, psi, settings):
         return pi, psi, Q, 0
     pi1 = pi.copy()
     improve(m, Q, pi1, atol)
-    return policy_iteration(m, w, pi1, settings)
+    return _policy_iteration(m, w, pi1, state_values(m, pi, psi), settings)

@@ -328,3 +328,32 @@ def test_a_hit_returns_arrays_of_its_own(world):
     assert cache_stats()["hits"] == 2
     np.testing.assert_array_equal(psi_again, psi_miss)
     np.testing.assert_array_equal(Q_again, Q_hit)
+
+
+def test_large_world_at_discount_0999_cached_equals_uncached_and_value_iteration():
+    """Above dense_max_states at discount 0.999 a cache miss warm-starts from the cached
+    policy, and the envelope's direct solve makes the result the cold solve's, bit for bit."""
+    world = pm_birl.GridWorld(size=17, n_features=3, slip=0.1, discount=0.999, seed=3)
+    mdp = world.mdp
+    from pm_birl import planning
+
+    assert mdp.n_states > planning.DENSE_MAX_STATES
+    cached, uncached = _symbolic_fn(0.999), _symbolic_fn(0.999, cache=False)
+    arrays = _arrays(mdp)
+    clear_cache()
+    rng = np.random.default_rng(7)
+    w0 = rng.normal(size=3)
+    for i in range(6):
+        w = w0 + rng.normal(scale=0.3, size=3)
+        Q, psi = cached(w, *arrays)
+        Qu, psiu = uncached(w, *arrays)
+        np.testing.assert_array_equal(Q, Qu)
+        np.testing.assert_array_equal(psi, psiu)
+        if i < 2:
+            vi = planning.value_iteration(mdp, w, tol=1e-10)
+            np.testing.assert_allclose(Q, vi.Q, rtol=0, atol=1e-7)
+            top2 = np.sort(vi.Q, axis=1)[:, -2:]
+            clear = top2[:, 1] - top2[:, 0] > 1e-8  # off the corners' exact ties
+            np.testing.assert_array_equal(np.argmax(Q, 1)[clear], vi.policy[clear])
+    stats = cache_stats()
+    assert stats["misses"] >= 3 and stats["policy_steps"] >= stats["misses"] - 1

@@ -10,8 +10,10 @@ from pm_birl.planning.kernels import SolverSettings
 from pm_birl.testing import dense_optimal_q, dense_transitions, random_mdp
 
 
-def settings(dense_max_states=256, tol=1e-10, max_iter=1_000_000, max_policy_iter=10_000):
-    return SolverSettings(dense_max_states, tol, max_iter, max_policy_iter)
+def settings(
+    dense_max_states=256, tol=1e-10, max_iter=1_000_000, max_policy_iter=10_000, solver=0
+):
+    return SolverSettings(dense_max_states, tol, max_iter, max_policy_iter, solver)
 
 
 def masks_only(mask, terminal):
@@ -132,10 +134,16 @@ def test_dense_and_gauss_seidel_evaluation_agree_within_tol():
         X, n = kernels.evaluate_iterative(m, pi, rhs, tol, 1_000_000, np.zeros((40, 4)))
         assert np.max(np.abs(X - dense)) <= tol
         assert n >= 1
-    # the dispatcher picks dense at S <= dense_max_states, Gauss-Seidel above
+    # the dispatcher picks dense at S <= dense_max_states; above, the cost model picks the
+    # envelope's direct solve for this small world, and Gauss-Seidel runs when asked for
     X_dense = kernels.evaluate(m, pi, rhs, settings(40, 1e-3), np.zeros((40, 4)))
     np.testing.assert_array_equal(X_dense, dense)
-    X_gs = kernels.evaluate(m, pi, rhs, settings(39, 1e-3), np.zeros((40, 4)))
+    assert kernels.choose_solver(m, pi, rhs, settings(39, 1e-3)) == kernels.DIRECT
+    X_auto = kernels.evaluate(m, pi, rhs, settings(39, 1e-3), np.zeros((40, 4)))
+    np.testing.assert_allclose(X_auto, dense, rtol=0, atol=1e-12)
+    gs = settings(39, 1e-3, solver=kernels.GAUSS_SEIDEL)
+    assert kernels.choose_solver(m, pi, rhs, gs) == kernels.GAUSS_SEIDEL
+    X_gs = kernels.evaluate(m, pi, rhs, gs, np.zeros((40, 4)))
     assert 0 < np.max(np.abs(X_gs - dense)) <= 1e-3
 
 

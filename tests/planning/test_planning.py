@@ -121,11 +121,14 @@ def test_every_solver_matches_the_dense_reference(shape, discount, seed):
     assert_q_close(vi.Q, Q_ref, mdp)
     pi_ = planning.policy_iteration(mdp, w)
     assert_q_close(pi_.Q, Q_ref, mdp)
-    gs = planning.policy_iteration(mdp, w, dense_max_states=1)  # iterative Gauss-Seidel path
+    # above dense_max_states: Gauss-Seidel sweeps and the envelope's direct solve
+    gs = planning.policy_iteration(mdp, w, dense_max_states=1, solver="gauss_seidel")
     assert_q_close(gs.Q, Q_ref, mdp)
+    env = planning.policy_iteration(mdp, w, dense_max_states=1, solver="direct")
+    assert_q_close(env.Q, Q_ref, mdp)
 
     V_ref = np.where(mdp.terminal, 0.0, Q_ref.max(axis=1))
-    for res in (vi, pi_, gs):
+    for res in (vi, pi_, gs, env):
         assert res.n_iter >= 1
         np.testing.assert_allclose(res.V, V_ref, rtol=0, atol=ATOL)
         live = ~mdp.terminal
@@ -135,7 +138,7 @@ def test_every_solver_matches_the_dense_reference(shape, discount, seed):
         )
         assert np.all(res.policy[mdp.terminal] == 0)
     assert vi.psi is None
-    for res in (pi_, gs):  # psi are the successor features of the returned policy
+    for res in (pi_, gs, env):  # psi are the successor features of the returned policy
         assert res.psi.shape == (mdp.n_states, mdp.n_actions, mdp.n_features)
         available = mdp.action_mask | mdp.terminal[:, None]
         assert_q_close(np.where(available, res.psi @ w, -np.inf), Q_ref, mdp)
@@ -150,9 +153,9 @@ def test_policy_iteration_warm_started_from_random_policies(shape, discount, see
         pi0 = random_policy(mdp, rng)
         before = pi0.copy()
         assert_q_close(planning.policy_iteration(mdp, w, policy=pi0).Q, Q_ref, mdp)
-        assert_q_close(
-            planning.policy_iteration(mdp, w, policy=pi0, dense_max_states=1).Q, Q_ref, mdp
-        )
+        for solver in ("gauss_seidel", "direct"):
+            res = planning.policy_iteration(mdp, w, policy=pi0, dense_max_states=1, solver=solver)
+            assert_q_close(res.Q, Q_ref, mdp)
         np.testing.assert_array_equal(pi0, before)  # the warm start is not modified
 
 
@@ -222,6 +225,11 @@ def test_optimal_q_accepts_worlds_and_refuses_bad_arguments():
         planning.policy_iteration(world, w, policy=np.zeros(3, dtype=np.int64))
     with pytest.raises(WorldError, match="policy"):
         planning.policy_iteration(world, w, policy=np.full(16, 4))
+    for bad in ("lu", None, 1):
+        with pytest.raises(ParameterError, match=r"`solver` must be one of \('auto'"):
+            planning.policy_iteration(world, w, solver=bad)
+        with pytest.raises(ParameterError, match="`solver`"):
+            planning.successor_features(world, np.zeros(16, dtype=np.int64), solver=bad)
 
 
 def test_an_unavailable_warm_start_action_is_refused():
@@ -243,7 +251,11 @@ def test_successor_features_give_q_pi_of_random_policies(shape, discount, seed):
     for _ in range(2):
         pi = random_policy(mdp, rng)
         _, psi_ref = dense_policy_values(mdp, one_hot(mdp, pi), mdp.features)
-        for kwargs in ({}, {"dense_max_states": 1}):
+        for kwargs in (
+            {},
+            {"dense_max_states": 1, "solver": "gauss_seidel"},
+            {"dense_max_states": 1, "solver": "direct"},
+        ):
             psi = planning.successor_features(mdp, pi, **kwargs)
             assert psi.shape == (mdp.n_states, mdp.n_actions, mdp.n_features)
             assert np.all(psi[~mdp.action_mask] == 0.0)
