@@ -36,10 +36,23 @@ METHODS = ("nuts", "policy_walk", "map", "advi", "avril")
 MCMC_METHODS = ("nuts", "policy_walk")
 
 
+def _method_key(name: str) -> str:
+    return "".join(ch for ch in name.casefold() if ch not in "_- ")
+
+
+#: Method names as :func:`fit` compares them: case, ``_``, ``-`` and spaces ignored.
+_METHOD_KEYS = {_method_key(m): m for m in METHODS}
+
+
 def _check_method(method) -> str:
-    if not isinstance(method, str) or method not in METHODS:
-        raise ParameterError(f"`method` must be one of {METHODS}, got {method!r}")
-    return method
+    """The canonical name of ``method``: case-insensitive, and ``_``, ``-`` or spaces
+    between words are ignored ("NUTS", "PolicyWalk", "policy-walk" all work)."""
+    if isinstance(method, str) and _method_key(method) in _METHOD_KEYS:
+        return _METHOD_KEYS[_method_key(method)]
+    raise ParameterError(
+        f"`method` must be one of {METHODS} (any case; '_', '-' or spaces between words "
+        f"are ignored), got {method!r}"
+    )
 
 
 #: The sampler counts of the MCMC methods and the least value each may take.
@@ -96,18 +109,27 @@ def fit(
         ``"avril"`` needs a Boltzmann model and ``"policy_walk"`` a Boltzmann or
         trajectory-sample model (they read its :class:`~pm_birl.likelihoods.spec.ModelSpec`).
     method : {"nuts", "policy_walk", "map", "advi", "avril"}, default "nuts"
+        Case-insensitive, and ``_``, ``-`` or spaces between words are ignored
+        (``"NUTS"``, ``"PolicyWalk"`` and ``"policy-walk"`` work); the result records the
+        canonical name.
         * ``"nuts"``: nutpie on :func:`~pm_birl.fitting.compile_nutpie.compile_nutpie`'s
           disk-cached compile (about a second after the first compile of a graph, in any
           process), with the seed ``pm.sample`` would give nutpie, so the draws equal
           ``pm.sample(..., nuts_sampler="nutpie")``'s. It takes ``draws``, ``tune``,
           ``chains``, ``cores``, ``nuts`` (a dict of nutpie settings), ``target_accept``,
           ``var_names``, ``initvals`` and ``discard_tuned_samples``; defaults 4 chains x
-          (1000 + 1000) and ``nuts={"adaptation": "low_rank"}``
-          (:data:`~pm_birl.fitting.mcmc.NUTS_DEFAULTS`). Another ``nuts_sampler``
+          (1000 + 1000), ``nuts={"adaptation": "low_rank"}`` and ``target_accept=0.97``
+          (:data:`~pm_birl.fitting.mcmc.NUTS_DEFAULTS`, which says why). Another ``nuts_sampler``
           (``"pymc"``, ...) goes to :func:`pymc.sample` with ``kwargs`` as they are.
         * ``"policy_walk"``: ``pm.sample(step=PolicyWalk(...))``; the keywords of
           :class:`~pm_birl.fitting.policy_walk.PolicyWalk` in ``kwargs`` (``delta``,
-          ``rmax``, ``n_steps``, ...) go to it, the rest to ``pm.sample``.
+          ``rmax``, ``n_steps``, ...) go to it, the rest to ``pm.sample``, with
+          :data:`~pm_birl.fitting.mcmc.POLICY_WALK_DEFAULTS` (4 chains, and draws enough
+          for R-hat < 1.01 on the standard task). Without ``rmax`` the lattice box is
+          derived from the prior: a uniform prior's own box, 5 scales of a normal prior,
+          15 of a Laplace prior
+          (:data:`~pm_birl.fitting.policy_walk.step.RMAX_PRIOR_SCALES`); draws on the
+          box's edge are logged (a warning above 0.1% of them).
         * ``"map"``: :func:`pymc.find_MAP` (L-BFGS-B) from the initial point, or from a point
           jittered with ``random_seed`` where the log posterior or its gradient is not
           finite there (e.g. ``normalize="unit"`` at ``w_raw = 0``; ``jitter=`` overrides);

@@ -125,7 +125,7 @@ def test_nuts_is_diagnosed_and_draws_as_pm_sample(world, model, sample_kw):
     assert not res.point_estimate
     idata = pm.sample(
         200, tune=200, chains=2, cores=1, model=model, random_seed=3, nuts_sampler="nutpie",
-        nuts={"adaptation": "low_rank"}, **sample_kw,
+        nuts={"adaptation": "low_rank", "target_accept": 0.97}, **sample_kw,
     )  # fmt: skip
     np.testing.assert_array_equal(
         res.idata["posterior"]["w"].values, idata["posterior"]["w"].values
@@ -137,6 +137,88 @@ def test_nuts_defaults_are_four_chains_and_the_low_rank_mass_matrix():
     from pm_birl.fitting.mcmc import NUTS_DEFAULTS
 
     assert NUTS_DEFAULTS["chains"] == 4 and NUTS_DEFAULTS["adaptation"] == "low_rank"
+    assert NUTS_DEFAULTS["target_accept"] == 0.97
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 3])
+def test_nuts_defaults_pass_their_diagnosis_on_a_6x6_grid_at_full_coverage(seed):
+    """Issue 13: at nutpie's target_accept 0.8 this task diverged on 6 of 8 seeds (seed 3:
+    9 divergent transitions); the default 0.97 passed on 32 of 32."""
+    world = pm_birl.GridWorld(size=6, n_features=3, seed=seed)
+    w_true = np.random.default_rng(seed).normal(size=3)
+    demos = pm_birl.demonstrate(world, w_true, coverage=1.0, rng=seed)
+    res = fit(pm_birl.boltzmann_model(world, demos), random_seed=seed)
+    assert res.diagnosis.ok, res.diagnosis
+    assert res.diagnosis.n_chains == 4 and res.diagnosis.n_draws == 1000
+
+
+@pytest.mark.parametrize(
+    ("name", "canonical"),
+    [("NUTS", "nuts"), ("PolicyWalk", "policy_walk"), ("policy-walk", "policy_walk"),
+     ("Policy_Walk", "policy_walk"), ("MAP", "map"), ("Advi", "advi"), ("AVRIL", "avril")],
+)  # fmt: skip
+def test_method_names_are_case_insensitive(model, monkeypatch, name, canonical):
+    ran = []
+
+    def body(model, random_seed, progressbar, kwargs):
+        ran.append(canonical)
+        raise RuntimeError("stop here")
+
+    dispatch = importlib.import_module("pm_birl.fitting.fit")._DISPATCH
+    monkeypatch.setitem(dispatch, canonical, body)
+    with pytest.raises(RuntimeError, match="stop here"):
+        fit(model, method=name)
+    assert ran == [canonical]
+
+
+def test_a_case_insensitive_map_fit_records_the_canonical_name(world, model):
+    res = fit(model, method="MAP", random_seed=0)
+    assert res.method == "map" and res.idata["posterior"].attrs["method"] == "map"
+
+
+def test_diagnose_of_a_map_result_is_not_applicable(model):
+    """The tri-state verdict: None, printed as 'not applicable' with the reason."""
+    res = fit(model, method="map", random_seed=0)
+    d = pm_birl.diagnose(res)
+    assert d.ok is None and d.verdict == "not applicable" and d.method == "map"
+    assert "FAILED" not in repr(d) and "not applicable" in repr(d)
+    assert "point estimate" in d.reason
+
+
+def test_policy_walk_defaults_four_chains_and_a_box_from_the_normal_prior(model, monkeypatch):
+    """fit(model, method="policy_walk") on the default N(0, 1) model: no `rmax` needed (5
+    prior scales), and pm.sample gets POLICY_WALK_DEFAULTS."""
+    from pm_birl.fitting import mcmc
+
+    seen = {}
+
+    def sample(*, step, **kwargs):
+        seen.update(kwargs, step=step)
+        raise RuntimeError("stop before sampling")
+
+    monkeypatch.setattr(mcmc.pm, "sample", sample)
+    with pytest.raises(RuntimeError, match="stop before sampling"):
+        fit(model, method="policy_walk")
+    assert mcmc.POLICY_WALK_DEFAULTS == {"draws": 5000, "tune": 500, "chains": 4}
+    for name, value in mcmc.POLICY_WALK_DEFAULTS.items():
+        assert seen[name] == value
+    assert seen["step"].rmax == 5.0 and seen["step"].prior == "normal"
+    assert seen["step"].delta == 0.1
+    with pytest.raises(RuntimeError, match="stop before sampling"):
+        fit(model, method="policy_walk", chains=2, draws=10, rmax=2.0)
+    assert seen["chains"] == 2 and seen["draws"] == 10 and seen["step"].rmax == 2.0
+
+
+def test_policy_walk_warns_when_its_draws_lie_on_the_box(model, caplog):
+    """A normal prior truncated to a small box: the walk says so, and names `rmax`."""
+    with caplog.at_level("WARNING", logger="pm_birl.fitting.mcmc"):
+        fit(
+            model, method="policy_walk", random_seed=0, rmax=0.3, delta=0.1, n_steps=5,
+            draws=30, tune=0, chains=1, cores=1,
+        )  # fmt: skip
+    warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert any("edge of the lattice box" in m and "larger `rmax`" in m for m in warned)
 
 
 @pytest.mark.parametrize(
@@ -221,6 +303,10 @@ def test_find_map_works_on_the_trajectory_model(world, cold_cache):
 def test_unknown_method_lists_the_valid_ones(model):
     with pytest.raises(ParameterError, match=r"`method` must be one of \('nuts', 'policy_walk'"):
         fit(model, method="gibbs")
+    with pytest.raises(ParameterError, match=r"any case.*got 'Policy Walker'"):
+        fit(model, method="Policy Walker")
+    with pytest.raises(ParameterError, match=r"`method` must be one of .*got 3"):
+        fit(model, method=3)
     assert METHODS == ("nuts", "policy_walk", "map", "advi", "avril")
 
 

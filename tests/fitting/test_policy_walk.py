@@ -75,9 +75,26 @@ def test_vars_must_be_w():
             PolicyWalk([model["beta"]], delta=0.1, rmax=3.0)
         with pytest.raises(ParameterError, match="vars"):
             PolicyWalk([model["w"], model["beta"]], delta=0.1, rmax=3.0)
-        # the normal prior needs an explicit box
-        with pytest.raises(ParameterError, match="rmax"):
-            PolicyWalk(delta=0.1)
+
+
+@pytest.mark.parametrize(
+    ("prior", "scale", "rmax"),
+    [("normal", 1.5, 7.5), ("laplace", 0.5, 7.5), ("uniform", 2.0, 2.0)],
+)
+def test_rmax_defaults_to_a_box_derived_from_the_prior(prior, scale, rmax):
+    """5 scales of a normal prior, 15 of a Laplace one, a uniform prior's own box."""
+    from pm_birl.fitting.policy_walk.step import RMAX_PRIOR_SCALES
+
+    assert RMAX_PRIOR_SCALES == {"uniform": 1.0, "normal": 5.0, "laplace": 15.0}
+    world = pm_birl.GridWorld(size=3, n_features=2, seed=0)
+    demos = pm_birl.demonstrate(world, [1.0, -1.0], rng=0)
+    model = pm_birl.boltzmann_model(world, demos, prior=prior, prior_scale=scale)
+    with model:
+        step = PolicyWalk(delta=0.1)
+    assert step.rmax == pytest.approx(rmax)
+    assert step.nmax == round(rmax / 0.1)
+    with model:  # an explicit rmax still wins
+        assert PolicyWalk(delta=0.1, rmax=1.0).nmax == 10
 
 
 def test_custom_prior_and_foreign_model_raise():

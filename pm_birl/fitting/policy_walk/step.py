@@ -39,13 +39,21 @@ from pm_birl.likelihoods.spec import model_spec
 from pm_birl.planning import DENSE_MAX_STATES
 from pm_birl.planning import kernels as planner
 
-__all__ = ["PolicyWalk", "PolicyWalkState"]
+__all__ = ["RMAX_PRIOR_SCALES", "PolicyWalk", "PolicyWalkState"]
 
 logger = logging.getLogger(__name__)
 
 #: Largest allowed distance of a point's ``w / delta`` from an integer for it to count as
 #: on the lattice (round-off of the interval transform); farther points are snapped.
 _SNAP_ATOL = 1e-6
+
+#: The lattice bound ``rmax`` when none is given, in prior scales: the uniform prior's own
+#: box (the paper's setting); 5 standard deviations of a normal prior and 15 scales of a
+#: Laplace prior, outside which each weight has prior mass 5.7e-7 and 3.1e-7. (At 4
+#: standard deviations, 3 of 4 chains of the standard 8x8 task at 50% coverage touched the
+#: box: the Boltzmann likelihood grows with the reward's scale and pushes the posterior
+#: out along it.)
+RMAX_PRIOR_SCALES = {"uniform": 1.0, "normal": 5.0, "laplace": 15.0}
 
 #: The stats shown in the progress bar (as PyMC's samplers show theirs).
 _PROGRESS_STATS = ("accept_rate", "n_resolves")
@@ -75,13 +83,21 @@ class PolicyWalk(BlockedStep):
     vars : list of one variable, optional
         The model's weight variable ``w`` (its random or value variable); by default ``w``.
         Anything else raises :class:`~pm_birl.errors.ParameterError`.
-    delta : float
+    delta : float, default 0.1
         Lattice step, ``0 < delta <= rmax``. Lattice quantisation biases quantiles by up
-        to ``delta / 2``: choose ``delta`` small against the posterior's width.
+        to ``delta / 2``: choose ``delta`` small against the posterior's width. A walk's
+        mixing time grows as ``1 / delta^2``: the default suits posterior standard
+        deviations of 0.3 and more, as on the standard 8x8 task, where ``delta = 0.05``
+        needs four times the iterations for the same R-hat (docs/policy_walk.md).
     rmax : float, optional
         Half-width of the box ``[-rmax, rmax]^K`` the lattice fills; the lattice is
-        ``idx * delta`` with integer ``|idx[k]| <= floor(rmax / delta)``. By default the
-        scale of a ``"uniform"`` prior (the paper's setting); required for the other priors.
+        ``idx * delta`` with integer ``|idx[k]| <= floor(rmax / delta)``. By default it is
+        derived from the prior (:data:`RMAX_PRIOR_SCALES`): the scale of a ``"uniform"``
+        prior (the paper's setting), 5 scales of a ``"normal"`` prior and 15 of a
+        ``"laplace"`` one (prior mass outside the box below ``1e-6`` per weight). The walk
+        targets the posterior restricted to the box; :func:`pm_birl.fit` warns when more
+        than 0.1% of the draws lie on the box's edge, and a larger ``rmax`` removes the
+        truncation.
     n_steps : int
         Walk iterations per recorded draw (thinning inside the compiled loop); each
         recorded draw is the state after ``n_steps`` iterations. ``pm.sample(draws=D)``
@@ -167,7 +183,7 @@ class PolicyWalk(BlockedStep):
         self,
         vars=None,
         *,
-        delta: float = 0.05,
+        delta: float = 0.1,
         rmax: float | None = None,
         n_steps: int = 50,
         rng=None,
@@ -194,12 +210,13 @@ class PolicyWalk(BlockedStep):
 
         self.delta = check_positive("delta", delta)
         if rmax is None:
-            if spec.prior != "uniform":
-                raise ParameterError(
-                    f"`rmax` is required with the {spec.prior!r} prior (the lattice fills "
-                    "[-rmax, rmax]^K); got None"
-                )
-            rmax = spec.prior_scale
+            rmax = RMAX_PRIOR_SCALES[spec.prior] * float(spec.prior_scale)
+            logger.debug(
+                "PolicyWalk: rmax = %g (%g scales of the %s prior)",
+                rmax,
+                RMAX_PRIOR_SCALES[spec.prior],
+                spec.prior,
+            )
         self.rmax = check_positive("rmax", rmax)
         if self.delta > self.rmax:
             raise ParameterError(
@@ -219,6 +236,7 @@ class PolicyWalk(BlockedStep):
             check_int("max_policy_iter", max_policy_iter, lower=1),
         )
         self.n_states, self.n_features = mdp.n_states, mdp.n_features
+        self.prior = spec.prior
         self._prior = (pwk.PRIOR_CODES[spec.prior], float(spec.prior_scale))
         self._likelihood = self._likelihood_data(spec)
 
