@@ -18,13 +18,23 @@ time step ``dt``:
     Seconds from the first pose to the last.
 ``flow_alignment``
     Mean of ``cos(theta - phi_f)`` over the poses inside a flow region (``phi_f`` that
-    flow's direction): 1 walking with the flow, -1 against it; NaN if the path never
-    enters a flow.
+    flow's direction): 1 walking with the flow, -1 against it. **Undefined (NaN)** where
+    no pose is inside a flow: on a scene without flow regions (the lobby and the street
+    have none: their people stand in groups or walk alone, not in a stream), or when the
+    path never enters one; a mean over no poses has no value.
 ``wake_time``
-    Time (s) in someone's wake: where ``1 - slipstream`` (the best wake, see
+    Time (s) in the wake of a person walking toward the robot's goal: where
+    ``1 - slipstream`` (the best wake, see
     :func:`~pm_birl.worlds.navigation.features.slipstream_deficit`) is at least
-    ``exp(-1/2)``. NaN on a scene that does not report the ``slipstream`` feature, so
-    that it takes no part in the distances of the other scenes' behaviours.
+    ``exp(-1/2)``. Defined on every static scene, whether or not its reward scores the
+    ``slipstream`` feature: 0 where nobody walks (no wake) or the path stays out of every
+    wake.
+
+Every NaN comes with its reason: :func:`path_metrics` and :func:`policy_metrics` return
+:class:`BehaviourMetrics`, a dict whose ``undefined`` maps each NaN metric to why (also
+every metric of a policy that loops without reaching the goal), and
+:func:`metrics_table` keeps those reasons in ``table.attrs["undefined"]``;
+:func:`undefined_notes` turns them into one printable line per metric.
 
 Distance between behaviours (:func:`metric_distances`): each metric is divided by its
 spread (max - min) over the experts compared, metrics that are NaN for some expert or do
@@ -53,6 +63,8 @@ from pm_birl.worlds.navigation.scene import Scene
 
 __all__ = [
     "METRIC_NAMES",
+    "BehaviourMetrics",
+    "undefined_notes",
     "demonstration_paths",
     "path_metrics",
     "policy_metrics",
@@ -72,6 +84,29 @@ METRIC_NAMES: tuple[str, ...] = (
 )
 #: Threshold of "inside" a personal space or a group: the 1-sigma contour.
 _INSIDE = math.exp(-0.5)
+
+#: Why a metric is NaN, by case.
+_NO_FLOW = (
+    "the scene has no flow region (its people stand in groups or walk alone, not in a "
+    "stream), so there is no flow to walk with or against"
+)
+_OUTSIDE_FLOWS = "the path never enters a flow region: a mean over no poses has no value"
+_LOOPS = "the policy loops without reaching the goal: there is no path to measure"
+
+
+class BehaviourMetrics(dict):
+    """Behaviour metrics of one path or policy: a ``dict`` of :data:`METRIC_NAMES` to float.
+
+    Attributes
+    ----------
+    undefined : dict of str to str
+        Each metric whose value is NaN, and why it is undefined (see the module
+        docstring); empty when every metric has a value.
+    """
+
+    def __init__(self, values: Mapping[str, float], undefined: Mapping[str, str] | None = None):
+        super().__init__(values)
+        self.undefined: dict[str, str] = dict(undefined or {})
 
 
 def demonstration_paths(
@@ -128,10 +163,10 @@ def path_metrics(scene: Scene, path, dt: float) -> dict[str, float]:
 
     Returns
     -------
-    dict of str to float
-        The :data:`METRIC_NAMES`; ``min_distance`` is inf without people,
-        ``flow_alignment`` NaN outside every flow and ``wake_time`` NaN on a scene without
-        the ``slipstream`` feature.
+    BehaviourMetrics
+        The :data:`METRIC_NAMES` (a dict of str to float); ``min_distance`` is inf
+        without people; ``flow_alignment`` is NaN where no pose is inside a flow, with
+        the reason in ``.undefined``.
 
     Raises
     ------
@@ -181,31 +216,31 @@ def path_metrics(scene: Scene, path, dt: float) -> dict[str, float]:
         inside = fl.region.contains(xy)
         align.append(np.cos(theta[inside] - fl.angle))
     cos = np.concatenate(align) if align else np.zeros(0)
-    if "slipstream" in scene.feature_names:
-        wake = 1.0 - slipstream_deficit(
-            xy,
-            theta,
-            people.positions[None],
-            people.headings[None],
-            people.speeds[None],
-            scene.goal,
-            params=scene.feature_params,
-        )
-        wake_time = duration(wake >= _INSIDE)
-    else:
-        wake_time = math.nan
-    return {
+    wake = 1.0 - slipstream_deficit(
+        xy,
+        theta,
+        people.positions[None],
+        people.headings[None],
+        people.speeds[None],
+        scene.goal,
+        params=scene.feature_params,
+    )
+    undefined = {}
+    if not cos.size:
+        undefined["flow_alignment"] = _OUTSIDE_FLOWS if scene.flows else _NO_FLOW
+    values = {
         "min_distance": min_distance,
         "intrusion_time": duration(social >= _INSIDE),
         "group_time": duration(relation >= _INSIDE),
         "path_length": float(np.hypot(*np.diff(xy, axis=0).T).sum()),
         "time_to_goal": float((p.shape[0] - 1) * dt),
         "flow_alignment": float(cos.mean()) if cos.size else math.nan,
-        "wake_time": wake_time,
+        "wake_time": duration(wake >= _INSIDE),
     }
+    return BehaviourMetrics(values, undefined)
 
 
-def policy_metrics(nav, weights) -> tuple[dict[str, float], np.ndarray | None]:
+def policy_metrics(nav, weights) -> tuple[BehaviourMetrics, np.ndarray | None]:
     """Behaviour metrics of the optimal policy of ``weights``, along its nominal path.
 
     Parameters
@@ -215,9 +250,9 @@ def policy_metrics(nav, weights) -> tuple[dict[str, float], np.ndarray | None]:
 
     Returns
     -------
-    metrics : dict of str to float
+    metrics : BehaviourMetrics
         :func:`path_metrics` of the nominal path from the start; every metric NaN when
-        that path loops without reaching the goal.
+        that path loops without reaching the goal (the reason in ``.undefined``).
     path : ndarray of shape (T, 3), or None
         The nominal path (None when it loops).
     """
@@ -228,7 +263,8 @@ def policy_metrics(nav, weights) -> tuple[dict[str, float], np.ndarray | None]:
     try:
         path = nav.path(pi)
     except WorldError:  # the policy loops: it never reaches the goal
-        return dict.fromkeys(METRIC_NAMES, math.nan), None
+        nan = dict.fromkeys(METRIC_NAMES, math.nan)
+        return BehaviourMetrics(nan, dict.fromkeys(METRIC_NAMES, _LOOPS)), None
     return path_metrics(nav.scene, path, nav.dt), path
 
 
@@ -243,15 +279,63 @@ def metrics_table(rows: Mapping[str, Mapping[str, float]]):
     Returns
     -------
     pandas.DataFrame
-        Index the row labels, columns :data:`METRIC_NAMES`.
+        Index the row labels, columns :data:`METRIC_NAMES`. ``attrs["undefined"]`` maps
+        each metric that is NaN in some row to ``{row: reason}``, from the rows that are
+        :class:`BehaviourMetrics`; a NaN of another row (e.g. a mean over paths) takes
+        the reason that the :class:`BehaviourMetrics` rows with some defined metric give
+        for the same metric, when they give exactly one (a scene-level one such as "no
+        flow region"; a looping policy's row, NaN everywhere, does not count).
     """
     import pandas as pd
 
-    return pd.DataFrame(
+    table = pd.DataFrame(
         [[float(r[m]) for m in METRIC_NAMES] for r in rows.values()],
         index=list(rows),
         columns=list(METRIC_NAMES),
     )
+    known: dict[str, dict[str, str]] = {}
+    partial: dict[str, set[str]] = {}  # reasons of rows with some metric defined
+    for label, r in rows.items():
+        why_of = getattr(r, "undefined", {})
+        for m, why in why_of.items():
+            known.setdefault(m, {})[str(label)] = why
+            if len(why_of) < len(METRIC_NAMES):
+                partial.setdefault(m, set()).add(why)
+    undefined: dict[str, dict[str, str]] = {}
+    for m in METRIC_NAMES:
+        nan_rows = [str(label) for label in table.index[table[m].isna()]]
+        if not nan_rows:
+            continue
+        reasons = partial.get(m, set())
+        shared = next(iter(reasons)) if len(reasons) == 1 else None
+        undefined[m] = {
+            label: known.get(m, {}).get(label, shared or "not given") for label in nan_rows
+        }
+    table.attrs["undefined"] = undefined
+    return table
+
+
+def undefined_notes(table) -> list[str]:
+    """One line per metric that is NaN in ``table``, saying where and why.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        A :func:`metrics_table`.
+
+    Returns
+    -------
+    list of str
+        E.g. ``"flow_alignment is NaN (all rows): the scene has no flow region ..."``;
+        empty when no metric is NaN.
+    """
+    out = []
+    for m, by_row in table.attrs.get("undefined", {}).items():
+        for why in dict.fromkeys(by_row.values()):
+            where = [r for r, w in by_row.items() if w == why]
+            rows = "all rows" if len(where) == len(table) else ", ".join(where)
+            out.append(f"{m} is NaN ({rows}): {why}")
+    return out
 
 
 def metric_distances(metrics: Mapping[str, float], experts) -> dict[str, float]:

@@ -100,8 +100,11 @@ def test_path_metrics_by_hand():
     assert m["time_to_goal"] == pytest.approx(2.0)
     d = np.hypot(*(path[:, None, :2] - sc.people.positions[None]).transpose(2, 0, 1))
     assert m["min_distance"] == pytest.approx(d.min())
-    assert math.isnan(m["flow_alignment"])  # the lobby has no flow
-    assert math.isnan(m["wake_time"])  # nor the slipstream feature
+    assert math.isnan(m["flow_alignment"])  # the lobby has no flow: undefined, and says why
+    assert set(m.undefined) == {"flow_alignment"}
+    assert "no flow region" in m.undefined["flow_alignment"]
+    # the wake is defined on every static scene: 0 here, where the path meets no walker's wake
+    assert m["wake_time"] == 0.0
     single = path_metrics(sc, path[:1], 0.1)
     assert single["path_length"] == 0 and single["time_to_goal"] == 0
     assert single["intrusion_time"] == 0 and single["group_time"] == 0
@@ -114,9 +117,38 @@ def test_flow_alignment_with_and_against_the_flow():
     against[:, 2] = np.pi
     assert path_metrics(sc, along, 0.1)["flow_alignment"] == pytest.approx(1.0)
     assert path_metrics(sc, against, 0.1)["flow_alignment"] == pytest.approx(-1.0)
+    assert path_metrics(sc, along, 0.1).undefined == {}
     upper = along.copy()
     upper[:, 1] = 6.5  # the upper lane is outside the flow region
-    assert math.isnan(path_metrics(sc, upper, 0.1)["flow_alignment"])
+    m = path_metrics(sc, upper, 0.1)
+    assert math.isnan(m["flow_alignment"])
+    assert set(m.undefined) == {"flow_alignment"}
+    assert "never enters a flow region" in m.undefined["flow_alignment"]
+
+
+def test_metrics_table_keeps_the_reasons_of_its_nans():
+    """NaN rows carry their reason into the table; a plain row (a mean over paths) takes
+    the one scene-level reason given for the same metric."""
+    from pm_birl.experiments.behaviour_metrics import BehaviourMetrics, undefined_notes
+
+    sc = behaviour_scene("lobby", rng=0)
+    path = np.column_stack([np.linspace(2.6, 4.6, 21), np.full(21, 5.0), np.zeros(21)])
+    looping = BehaviourMetrics(
+        dict.fromkeys(METRIC_NAMES, math.nan), dict.fromkeys(METRIC_NAMES, "it loops")
+    )
+    plain = dict(path_metrics(sc, path, 0.1))  # a dict: no reasons of its own
+    table = metrics_table({"a": path_metrics(sc, path, 0.1), "mean": plain, "loop": looping})
+    undefined = table.attrs["undefined"]
+    assert set(undefined) == set(METRIC_NAMES)  # the looping row is NaN everywhere
+    assert undefined["flow_alignment"]["a"] == undefined["flow_alignment"]["mean"]
+    assert "no flow region" in undefined["flow_alignment"]["a"]
+    assert undefined["wake_time"] == {"loop": "it loops"}
+    notes = undefined_notes(table)
+    assert any(
+        n.startswith("flow_alignment is NaN (a, mean): the scene has no flow") for n in notes
+    )
+    assert "wake_time is NaN (loop): it loops" in notes
+    assert undefined_notes(metrics_table({"a": dict.fromkeys(METRIC_NAMES, 1.0)})) == []
 
 
 def test_wake_time_behind_the_street_walkers():
@@ -240,6 +272,8 @@ def test_policy_metrics_of_a_looping_policy_are_nan(nav):
     m, path = policy_metrics(nav, np.zeros(nav.mdp.n_features))  # all ties: slot 0 loops
     if path is None:
         assert all(math.isnan(v) for v in m.values())
+        assert set(m.undefined) == set(METRIC_NAMES)
+        assert all("loops without reaching the goal" in w for w in m.undefined.values())
     else:  # ties happened to lead to the goal
         assert m["time_to_goal"] > 0
 
