@@ -277,3 +277,50 @@ def test_linear_reward_refuses_zero_features_on_a_td_pair():
         avril(mdp, demos)
     res = avril(mdp, demos, reward="tabular", n_steps=20, n_draws=5, random_seed=0)
     assert res.idata["posterior"]["w"].shape == (1, 5, 2)
+
+
+# --- whether the result can be trusted ------------------------------------------------------
+def _readme_task(coverage):
+    world = pm_birl.GridWorld(size=8, n_features=4, slip=0.1, discount=0.95, seed=0)
+    w_true = np.array([1.0, -1.0, 0.5, -0.5])
+    return world, pm_birl.demonstrate(world, w_true, coverage=coverage, rng=1)
+
+
+def _avril_log(caplog, world, demos):
+    from pm_birl.fitting.avril.fit import td_rank
+
+    with caplog.at_level("INFO", logger="pm_birl.fitting.avril.fit"):
+        avril(world, demos, beta=5.0, n_steps=20, n_draws=10, random_seed=0)
+    rank = td_rank(world.mdp, td_terms(world.mdp, demos))
+    return rank, [(r.levelname, r.getMessage()) for r in caplog.records]
+
+
+def test_td_terms_that_miss_reward_directions_say_the_result_cannot_be_trusted(caplog):
+    """The README's 50% coverage: 2 of 32 demonstrated pairs have a TD term and the TD
+    terms' features span 2 of 4 directions (normalised EVD 1.9 measured: worse than
+    random); the warning says so."""
+    rank, records = _avril_log(caplog, *_readme_task(0.5))
+    assert rank == 2
+    [(level, message)] = [r for r in records if r[0] == "WARNING"]
+    assert "span 2 of the 4 reward directions" in message
+    assert "cannot be trusted" in message and "30 of 32 demonstrated pairs" in message
+
+
+def test_no_td_term_at_all_says_the_result_is_the_prior(caplog):
+    rank, records = _avril_log(caplog, *_readme_task(0.25))
+    assert rank == 0
+    [(level, message)] = [r for r in records if r[0] == "WARNING"]
+    assert "q(w) is the prior" in message and "cannot be trusted" in message
+
+
+def test_td_terms_that_span_every_direction_do_not_warn(caplog):
+    """75% coverage: 34 of 48 pairs lack a TD term, but the rest span all 4 directions
+    (normalised EVD 0.008 measured): information, not a warning. Full coverage: silent."""
+    rank, records = _avril_log(caplog, *_readme_task(0.75))
+    assert rank == 4
+    assert not [r for r in records if r[0] == "WARNING"]
+    assert any("the result stands" in m and "34 of 48" in m for _, m in records)
+    caplog.clear()
+    rank, records = _avril_log(caplog, *_readme_task(1.0))
+    assert rank == 4
+    assert not [m for _, m in records if "TD term" in m and "no TD term" in m]

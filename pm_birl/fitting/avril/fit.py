@@ -78,6 +78,69 @@ def _tabular_w_gaussian(
     return mean, cov, rank
 
 
+# --- whether the TD terms identify the reward ---------------------------------------------
+def td_rank(mdp: CompiledMDP, terms) -> int:
+    """Rank of the features of the pairs with a TD term, ``phi[pair]`` of shape ``(J, K)``.
+
+    Only the TD terms tie the reward to the Q table that the behaviour-cloning term fits:
+    the linear reward ``R = phi . w`` is informed by the data in exactly these ``rank``
+    directions of ``w``; in the others ``q(w)`` stays the prior. 0 without TD terms.
+    """
+    if not terms.n_terms:
+        return 0
+    S, A, K = mdp.n_states, mdp.n_actions, mdp.n_features
+    return int(np.linalg.matrix_rank(mdp.features.reshape(S * A, K)[terms.pair]))
+
+
+def _report_td_coverage(mdp: CompiledMDP, terms, reward: str, n_demos: int) -> None:
+    """Say whether the reward can be trusted: a warning where the TD terms do not identify
+    it (measured on the 8x8 task: normalised EVD 1.8 to 2.0, worse than acting at random),
+    info where they do and some demonstrated pairs merely lack a TD term (normalised EVD
+    0.001 to 0.02 at 60 to 90% state coverage)."""
+    K = mdp.n_features
+    without = terms.n_demo_without
+    why = (
+        "a successor state has no demonstrated action and the trajectory gives none; "
+        "AVRIL needs demonstrated successors: full state coverage or whole trajectories"
+    )
+    if not terms.n_terms:
+        logger.warning(
+            "AVRIL: none of the %d demonstrated pairs and no other pair has a TD term (%s): "
+            "the reward is not learned, q(w) is the prior. This result cannot be trusted; "
+            "fit by NUTS instead.",
+            n_demos,
+            why,
+        )
+        return
+    if reward == "linear":
+        rank = td_rank(mdp, terms)
+        if rank < K:
+            logger.warning(
+                "AVRIL: the %d TD terms' features span %d of the %d reward directions (%d of "
+                "%d demonstrated pairs have no TD term: %s), so the data do not identify w in "
+                "the other %d: there q(w) is the prior. This result cannot be trusted; fit by "
+                "NUTS instead.",
+                terms.n_terms,
+                rank,
+                K,
+                without,
+                n_demos,
+                why,
+                K - rank,
+            )
+            return
+    if without:
+        logger.info(
+            "AVRIL: %d of %d demonstrated pairs have no TD term (%s); the other TD terms "
+            "identify the reward%s, so the result stands, with less information than full "
+            "coverage would give.",
+            without,
+            n_demos,
+            why,
+            f" (their features span all {K} directions)" if reward == "linear" else "",
+        )
+
+
 # --- the fit ----------------------------------------------------------------------------
 def avril(
     world,
@@ -143,7 +206,11 @@ def avril(
         variational mean of ``w`` after each step) and ``variational`` (the fitted
         ``mu``, ``sigma`` and ``q_table``).
         ``diagnosis`` is None: the draws are independent, so MCMC diagnostics do not
-        apply (check the loss trace instead).
+        apply (check the loss trace instead). Whether the result can be trusted is
+        logged before the fit: a warning that it cannot where no pair has a TD term or
+        (linear reward) the TD terms' features span fewer than ``K`` directions
+        (:func:`td_rank`; in the others ``q(w)`` is the prior), information where some
+        demonstrated pairs lack a TD term but the rest identify the reward.
 
     Raises
     ------
@@ -185,13 +252,6 @@ def avril(
     terms = td_terms(mdp, demos, pairs=td_pairs)
     counts = terms.counts()
     logger.info("AVRIL TD terms: %s", counts)
-    if terms.n_demo_without:
-        logger.warning(
-            "AVRIL: %d of %d demonstrated pairs have no TD term (a successor state has no "
-            "demonstrated action and the trajectory gives none)",
-            terms.n_demo_without,
-            len(demos),
-        )
     if reward == "linear" and terms.n_terms:
         phi = mdp.features.reshape(S * A, K)[terms.pair]
         zero = ~np.any(phi != 0.0, axis=1)
@@ -202,6 +262,7 @@ def avril(
                 "R = phi . w has zero variance there and its TD density is undefined; "
                 "use reward='tabular'"
             )
+    _report_td_coverage(mdp, terms, reward, len(demos))
 
     shape = (K,) if reward == "linear" else (S, A)
     q_sh = pytensor.shared(np.zeros((S, A)), name="q_table")
