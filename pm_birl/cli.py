@@ -300,8 +300,15 @@ def _report_navigation(result, *, json_path: Path | None, png_path: Path | None)
     for name, a, b in zip(names, result.w_true, result.w_learned, strict=True):
         print(f"  {name:<{width}}  {a:>10.4f}  {b:>10.4f}")
     print()
+    from pm_birl.diagnostics import diagnose
+    from pm_birl.experiments.behaviour_metrics import undefined_notes
+
     print("Behaviour metrics (learned policy, its expert, and each behaviour's expert):")
     print(result.metrics.to_string(float_format=lambda x: f"{x:.3f}"))
+    for note in undefined_notes(result.metrics):
+        print(f"  note: {note}")
+    print()
+    print(repr(diagnose(result.fit, var_names="w")))  # "not applicable" for a MAP fit
     print()
     distances = ", ".join(f"{b} {d:.3f}" for b, d in result.distances.items())
     print(f"  {'cosine':<16} {result.cosine:.4f}")

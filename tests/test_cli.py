@@ -213,6 +213,9 @@ def test_fit_navigation_card(tmp_path, monkeypatch, capsys):
     printed, err = capsys.readouterr()
     assert "NavigationExperiment(" in printed and "Behaviour metrics" in printed
     assert "goal_deviation" in printed
+    # why NaN, and why no convergence check (each iteration's fit is a MAP point)
+    assert "note: flow_alignment is NaN (all rows): the scene has no flow region" in printed
+    assert "Diagnosis: not applicable -- method 'map'" in printed and "FAILED" not in printed
     # the steps, the graph and both fits (map_jacobian="best"), each to its end
     lines = [line for line in err.splitlines() if not line.startswith("pm-birl: ")]
     labels = ("rude on the lobby", "navigation graph", "trajectory fit (map)")
