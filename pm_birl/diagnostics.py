@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
 import arviz_stats as azs
@@ -108,7 +108,9 @@ class Diagnosis:
         their R-hat and ESS are meaningless and they are left out of every extreme.
     method : str or None
         The fitting method the posterior records (``posterior.attrs["method"]``, set by
-        :func:`pm_birl.fit`); None for a plain :func:`pymc.sample` result.
+        :func:`pm_birl.fit`; ``"policy_walk"`` also from PolicyWalk's own stats); None for
+        a plain :func:`pymc.sample` result. Not compared by ``==`` (a diagnosis saved by
+        pm_birl 0.1 has none, and equals the one of the same draws today).
     reason : str or None
         Why the diagnostics do not apply (when ``ok`` is None); None otherwise.
     """
@@ -128,7 +130,7 @@ class Diagnosis:
     ess_bulk_worst: str | None = None
     ess_tail_worst: str | None = None
     n_constant: int = 0
-    method: str | None = None
+    method: str | None = field(default=None, compare=False)
     reason: str | None = None
 
     @property
