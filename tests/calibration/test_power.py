@@ -27,7 +27,7 @@ VARIANTS = (
     [("boltzmann", v) for v in ("double_beta", "wrong_discount", "drop_half", "no_likelihood")]
     + [("preference", v) for v in ("double_beta", "drop_half", "no_likelihood")]
     + [("trajectory", v) for v in ("double_beta", "wrong_discount", "no_likelihood")]
-    + [("policywalk", "double_beta"), ("policywalk", "drop_half")]
+    + [("policywalk", v) for v in ("double_beta", "wrong_discount", "drop_half")]
 )
 
 
