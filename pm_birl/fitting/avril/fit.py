@@ -79,12 +79,24 @@ def _tabular_w_gaussian(
 
 
 # --- whether the TD terms identify the reward ---------------------------------------------
-def td_rank(mdp: CompiledMDP, terms) -> int:
+def td_rank(mdp: CompiledMDP, terms: TDTerms) -> int:
     """Rank of the features of the pairs with a TD term, ``phi[pair]`` of shape ``(J, K)``.
 
     Only the TD terms tie the reward to the Q table that the behaviour-cloning term fits:
     the linear reward ``R = phi . w`` is informed by the data in exactly these ``rank``
-    directions of ``w``; in the others ``q(w)`` stays the prior. 0 without TD terms.
+    directions of ``w``; in the others ``q(w)`` stays the prior.
+
+    Parameters
+    ----------
+    mdp : CompiledMDP
+        The world, with ``features`` of shape ``(S, A, K)``.
+    terms : TDTerms
+        From :func:`~pm_birl.fitting.avril.terms.td_terms` on the same world.
+
+    Returns
+    -------
+    int
+        In ``[0, K]``; 0 without TD terms.
     """
     if not terms.n_terms:
         return 0
