@@ -112,6 +112,7 @@ def fit(
         Case-insensitive, and ``_``, ``-`` or spaces between words are ignored
         (``"NUTS"``, ``"PolicyWalk"`` and ``"policy-walk"`` work); the result records the
         canonical name.
+
         * ``"nuts"``: nutpie on :func:`~pm_birl.fitting.compile_nutpie.compile_nutpie`'s
           disk-cached compile (about a second after the first compile of a graph, in any
           process), with the seed ``pm.sample`` would give nutpie, so the draws equal
