@@ -28,7 +28,14 @@ trajectory-sample likelihood and prints the generating and learned weights, the 
 metrics and the cosine; its ``--json`` holds
 :meth:`~pm_birl.experiments.navigation.NavigationResult.to_dict` (``cosine``,
 ``n_vertices``, ``n_edges``, ``seconds``, ...) and its PNG the scene, the graph and the
-paths. ``-v`` logs pm_birl's progress to stderr; convergence failures are logged as a
+paths. An airport card (``models/airport*.toml``) learns behaviours in the moving busy
+airport and runs the policies of posterior draws closed-loop; it prints, per behaviour, the
+per-feature weight recovery with 90% intervals, the closed-loop success rate, collisions
+and every metric's median and 90% interval, the distances to each behaviour's expert and
+the posterior's diagnosis; its ``--json`` holds
+:meth:`~pm_birl.experiments.airport.AirportResult.to_dict` and its PNG the
+normativeness-against-functionality figure (``--save`` does not apply: it holds one fit per
+behaviour). ``-v`` logs pm_birl's progress to stderr; convergence failures are logged as a
 warning either way.
 
 **Progress bars** (:mod:`pm_birl._progress`, on stderr): every command shows them when
@@ -325,6 +332,49 @@ def _report_navigation(result, *, json_path: Path | None, png_path: Path | None)
         print(f"wrote {json_path}")
 
 
+def _report_airport(result, *, json_path: Path | None, png_path: Path | None) -> None:
+    import numpy as np
+
+    exp = result.experiment
+    g = result.to_dict()["graph"]
+    print(
+        f"Busy airport (seed {exp.seed}): {g['n_vertices']} vertices, {g['n_edges']} edges, "
+        f"{g['n_slices']} slices of {exp.slice:g} s ({g['n_timed_states']} timed states)"
+    )
+    fmt = {"float_format": lambda x: f"{x:.3f}"}
+    for b, o in result.outcomes.items():
+        print()
+        print(f"== {b} ==")
+        print("Weights (generating, last MAP, posterior median and 90% interval):")
+        print(o.weight_table().to_string(**fmt))
+        print(
+            f"  cosine of the posterior mean {o.cosine:.4f}; per draw median "
+            f"{np.median(o.cosines):.4f}"
+        )
+        print(
+            f"Closed loop ({len(o.runs)} runs of posterior draws' policies): success rate "
+            f"{o.success_rate:.2f}, collisions {int(o.collisions.sum())} in "
+            f"{int((o.collisions > 0).sum())} runs"
+        )
+        table = o.summary.copy()
+        table["expert"] = result.references[b].medians.reindex(table.index)
+        print(table.to_string(**fmt))
+        distances = ", ".join(f"{k} {d:.3f}" for k, d in o.distances.items())
+        print(f"  closest expert {o.closest} (matched: {o.matched}; distances: {distances})")
+        print(repr(o.diagnosis))
+    print()
+    print(
+        f"matched {sum(o.matched for o in result.outcomes.values())} of {len(result.outcomes)}"
+        f"; seconds {result.seconds:.1f} (graphs {result.build_seconds:.1f}, references "
+        f"{result.reference_seconds:.1f})"
+    )
+    if png_path is not None:
+        print(f"wrote {result.plot(png_path)}")
+    if json_path is not None:
+        json_path.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+        print(f"wrote {json_path}")
+
+
 def _run_study(args: argparse.Namespace) -> int:
     from pm_birl.experiments.study import load_study, run_study
     from pm_birl.experiments.study.figures import time_table
@@ -421,6 +471,7 @@ def _run(args: argparse.Namespace) -> int:
         return _run_calibrate(args)
 
     from pm_birl._progress import resolve
+    from pm_birl.experiments.airport import AirportExperiment, run_airport_experiment
     from pm_birl.experiments.cards import read_card
     from pm_birl.experiments.gridworld import GridworldExperiment, run_experiment
     from pm_birl.experiments.navigation import (
@@ -438,6 +489,13 @@ def _run(args: argparse.Namespace) -> int:
         exp = card.experiment
         png = args.png if args.png is not None else card.png
     save = getattr(args, "save", None)  # fit only
+    if save is not None and isinstance(exp, AirportExperiment):
+        from pm_birl.errors import ParameterError
+
+        raise ParameterError(
+            f"--save {str(save)!r} writes one fit, but an airport card ({args.card}) fits "
+            "one posterior per behaviour: leave --save out (--json holds the figures)"
+        )
     for path in (args.json, png, save):  # fail before the fit, not after it
         if path is not None and not path.parent.is_dir():
             raise OSError(
@@ -449,7 +507,10 @@ def _run(args: argparse.Namespace) -> int:
         if value != type(exp).model_fields[name].default
     )
     print(f"pm-birl {args.command}: {type(exp).__name__}({shown})", flush=True)
-    if isinstance(exp, NavigationExperiment):
+    if isinstance(exp, AirportExperiment):
+        result = run_airport_experiment(exp, progressbar=args.progress)
+        _report_airport(result, json_path=args.json, png_path=png)
+    elif isinstance(exp, NavigationExperiment):
         result = run_navigation_experiment(exp, progressbar=args.progress)
         _report_navigation(result, json_path=args.json, png_path=png)
     else:

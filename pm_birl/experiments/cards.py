@@ -6,14 +6,19 @@ CARD`` runs one. A card with ``[world] kind = "navigation"`` describes a
 behaviour on a controller graph; its tables are
 :data:`~pm_birl.experiments.navigation.CARD_TABLES`, read by
 :func:`~pm_birl.experiments.navigation.experiment_from_tables`, plus ``[output] png``).
+A card with ``[world] kind = "airport"`` describes an
+:class:`~pm_birl.experiments.airport.AirportExperiment` (the busy-airport behaviours
+learned in a moving crowd and run closed-loop, ``models/airport*.toml``; its tables are
+:data:`~pm_birl.experiments.airport.CARD_TABLES`, read by
+:func:`~pm_birl.experiments.airport.experiment_from_tables`, plus ``[output] png``).
 Every other card describes a :class:`~pm_birl.experiments.GridworldExperiment`; its
 tables and keys (every key is optional unless marked *required*; an absent key takes the
 :class:`~pm_birl.experiments.GridworldExperiment` default shown):
 
 ``[world]``
-    ``kind`` (*required*, ``"gridworld"`` or ``"navigation"``), ``size`` (int >= 2, 8),
-    ``n_features`` (int >= 1, 4), ``slip`` (number in [0, 1), 0.1), ``discount`` (number in [0, 1),
-    0.95), ``seed`` (int >= 0, 0).
+    ``kind`` (*required*, ``"gridworld"``, ``"navigation"`` or ``"airport"``), ``size``
+    (int >= 2, 8), ``n_features`` (int >= 1, 4), ``slip`` (number in [0, 1), 0.1),
+    ``discount`` (number in [0, 1), 0.95), ``seed`` (int >= 0, 0).
 ``[demonstrations]``
     Either ``coverage`` (number in (0, 1], 0.5: the fraction of states with one
     demonstrated action), or ``n_trajectories`` and ``horizon`` (ints >= 1: rollouts of
@@ -71,6 +76,7 @@ from typing import Any
 import tomli_w
 
 from pm_birl.errors import CardError, ParameterError
+from pm_birl.experiments.airport import AirportExperiment
 from pm_birl.experiments.gridworld import LIKELIHOODS, GridworldExperiment
 from pm_birl.experiments.navigation import NavigationExperiment
 from pm_birl.experiments.schema import not_allowed
@@ -87,10 +93,13 @@ __all__ = [
 
 #: Supported ``world.kind`` values, and the configuration each card kind describes (see
 #: ``docs/behaviours.md`` and ``models/nav-*.toml`` for the navigation cards).
-EXPERIMENTS: dict[str, type[GridworldExperiment] | type[NavigationExperiment]] = {
+EXPERIMENTS: dict[str, type[GridworldExperiment | NavigationExperiment | AirportExperiment]] = {
     "gridworld": GridworldExperiment,
     "navigation": NavigationExperiment,
+    "airport": AirportExperiment,
 }
+#: The experiments a card can describe.
+Experiment = GridworldExperiment | NavigationExperiment | AirportExperiment
 WORLD_KINDS = tuple(EXPERIMENTS)
 
 
@@ -102,15 +111,16 @@ class Card:
     ----------
     path : pathlib.Path
         The card file.
-    experiment : GridworldExperiment or NavigationExperiment
-        The experiment it describes (a navigation experiment for ``kind = "navigation"``).
+    experiment : GridworldExperiment, NavigationExperiment or AirportExperiment
+        The experiment it describes (a navigation experiment for ``kind = "navigation"``,
+        an airport experiment for ``kind = "airport"``).
     png : pathlib.Path or None
         ``[output] png``, as written (relative paths are relative to the current
         directory when the picture is written); None when absent.
     """
 
     path: Path
-    experiment: GridworldExperiment | NavigationExperiment
+    experiment: Experiment
     png: Path | None = None
 
 
@@ -184,7 +194,7 @@ def read_card(path: str | PathLike[str]) -> Card:
     return Card(path=path, experiment=experiment, png=_output_png(src, data.get("output")))
 
 
-def load_card(path: str | PathLike[str]) -> GridworldExperiment | NavigationExperiment:
+def load_card(path: str | PathLike[str]) -> Experiment:
     """The experiment of a model card; :func:`read_card` for the output options too.
 
     Parameters
@@ -193,7 +203,7 @@ def load_card(path: str | PathLike[str]) -> GridworldExperiment | NavigationExpe
 
     Returns
     -------
-    GridworldExperiment or NavigationExperiment
+    GridworldExperiment, NavigationExperiment or AirportExperiment
 
     Raises
     ------
@@ -203,9 +213,7 @@ def load_card(path: str | PathLike[str]) -> GridworldExperiment | NavigationExpe
     return read_card(path).experiment
 
 
-def dump_card(
-    exp: GridworldExperiment | NavigationExperiment, *, png: str | PathLike[str] | None = None
-) -> str:
+def dump_card(exp: Experiment, *, png: str | PathLike[str] | None = None) -> str:
     """The TOML text of a card that :func:`load_card` reads back as ``exp``.
 
     Settings that are None (an optional setting left at its default) are left out, and so
@@ -214,7 +222,7 @@ def dump_card(
 
     Parameters
     ----------
-    exp : GridworldExperiment or NavigationExperiment
+    exp : GridworldExperiment, NavigationExperiment or AirportExperiment
     png : str or path-like, optional
         ``[output] png``.
 
@@ -222,10 +230,10 @@ def dump_card(
     -------
     str
     """
-    if not isinstance(exp, GridworldExperiment | NavigationExperiment):
+    if not isinstance(exp, Experiment):
         raise ParameterError(
-            "`exp` must be a GridworldExperiment or a NavigationExperiment, got "
-            f"{type(exp).__name__}"
+            "`exp` must be a GridworldExperiment, a NavigationExperiment or an "
+            f"AirportExperiment, got {type(exp).__name__}"
         )
     tables = exp.to_tables()
     if png is not None:

@@ -174,7 +174,11 @@ def test_either_seed_sets_the_seed(tmp_path):
             'kind = "maze"',
             r'world\.kind = "maze" .*expected one of .*gridworld',
         ),
-        ('kind = "gridworld"', "kind = 1", r"world\.kind = 1 .*\['gridworld', 'navigation'\]"),
+        (
+            'kind = "gridworld"',
+            "kind = 1",
+            r"world\.kind = 1 .*\['gridworld', 'navigation', 'airport'\]",
+        ),
         (
             'likelihood = "boltzmann"',
             'likelihood = "maxent"',
