@@ -18,7 +18,9 @@
   and refines the controller graph of a scene (growing it with
   :mod:`~pm_birl.worlds.navigation.sampler`);
 * :mod:`~pm_birl.worlds.navigation.graph`: its result, :class:`NavigationGraph` (poses,
-  controller trajectories, policy paths, rollouts, drawing).
+  controller trajectories, policy paths, rollouts, drawing);
+* :mod:`~pm_birl.worlds.navigation.timed`: :func:`build_timed_graph`, the time-expanded
+  :class:`TimedGraph` of a moving scene, re-scored in a receding window.
 
 See ``docs/navigation.md`` for the formulas and units and ``docs/controller_graphs.md``
 for the controller and the construction.
@@ -45,6 +47,7 @@ from pm_birl.worlds.navigation.presets import (
     street,
 )
 from pm_birl.worlds.navigation.scene import Scene
+from pm_birl.worlds.navigation.timed import TimedGraph, build_timed_graph
 
 __all__ = [
     "ALL_FEATURE_NAMES",
@@ -57,12 +60,14 @@ __all__ = [
     "POSQController",
     "Rollouts",
     "build_navigation_graph",
+    "build_timed_graph",
     "FeatureParameters",
     "Flow",
     "People",
     "Rectangle",
     "Scene",
     "SocialForceModel",
+    "TimedGraph",
     "airport",
     "corridor",
     "lobby",

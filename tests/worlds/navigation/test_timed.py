@@ -1,0 +1,191 @@
+"""The time-expanded controller graph of a moving scene (pm_birl.worlds.navigation.timed)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pm_birl.errors import ParameterError, WorldError
+from pm_birl.planning import optimal_policy, optimal_q, policy_iteration
+from pm_birl.worlds.graph import ControllerGraph
+from pm_birl.worlds.navigation import People, Scene, SocialForceModel, build_navigation_graph
+from pm_birl.worlds.navigation.timed import TimedGraph, build_timed_graph, fastest_time
+
+W = np.array([-3.0, -0.1, -0.1])  # social, goal_deviation, time
+
+
+def _walker_scene(*, moving: bool = True) -> Scene:
+    """A walker crossing the robot's straight line (y = 5) at x = 5 about when the robot
+    gets there: from (5, 0.5) walking +y at 0.7 m/s, at the line after about 6.4 s."""
+    return Scene(
+        (10.0, 10.0),
+        (1.0, 5.0, 0.0),
+        (9.0, 5.0),
+        people=People(np.array([[5.0, 0.5]]), np.array([np.pi / 2]), np.array([0.7])),
+        feature_names=("social", "goal_deviation", "time"),
+        crowd=SocialForceModel() if moving else None,
+    )
+
+
+@pytest.fixture(scope="module")
+def walker():
+    scene = _walker_scene()
+    nav = build_navigation_graph(scene, rng=0, max_vertices=80, n_initial=50, progressbar=False)
+    return nav, build_timed_graph(nav)
+
+
+@pytest.fixture(scope="module")
+def static():
+    scene = _walker_scene(moving=False)
+    nav = build_navigation_graph(scene, rng=0, max_vertices=60, n_initial=40, progressbar=False)
+    return nav, build_timed_graph(nav, n_slices=6)
+
+
+def _greedy_pairs(timed: TimedGraph, Q: np.ndarray) -> list[tuple[int, int]]:
+    s, pairs = timed.start_state, []
+    while not timed.mdp.terminal[s] and len(pairs) < 200:
+        a = int(np.argmax(Q[s]))
+        pairs.append((timed.vertex_of(s), a))
+        s = timed.successor(s, a)
+    return pairs
+
+
+def _cost_in_moving_scene(timed: TimedGraph, pairs) -> tuple[np.ndarray, float]:
+    """Features of a sequence of (vertex, action) driven at their real times."""
+    scene, dt, t, total = timed.scene, timed.nav.dt, 0.0, 0.0
+    for v, a in pairs:
+        tr = timed.trajectory(v, a)
+        total = total + scene.path_features(tr, dt, t0=t)
+        t += (tr.shape[0] - 1) * dt
+    return total, t
+
+
+def test_is_a_controller_graph_with_time_in_the_state(walker):
+    nav, timed = walker
+    assert isinstance(timed.world, ControllerGraph)
+    S, K = nav.n_states, timed.n_slices
+    assert timed.n_states == K * S == timed.mdp.n_states
+    assert timed.n_actions == nav.n_actions + 1 and timed.wait_action == nav.n_actions
+    assert timed.feature_names == nav.feature_names
+    # the default horizon: twice the fastest path, at least 20 slices
+    assert timed.horizon >= 2 * fastest_time(nav) - timed.slice
+    # (vertex, time) <-> state
+    s = timed.state(7, 3.4)
+    assert s == 3 * S + 7 and timed.vertex_of(s) == 7 and timed.slice_index(s) == 3
+    assert timed.time_of(s) == 3.0
+    assert timed.state(7, 1e6) == (K - 1) * S + 7  # later times are the last slice
+    # the goal is terminal at every slice, the start is the start vertex at slice 0
+    assert timed.mdp.terminal[np.arange(K) * S + nav.goal_vertex].all()
+    assert timed.mdp.terminal.sum() == K
+    assert timed.start_state == nav.start_vertex
+    np.testing.assert_array_equal(timed.mdp.start_states, [nav.start_vertex])
+
+
+def test_transitions_go_forward_in_time(walker):
+    nav, timed = walker
+    S = nav.n_states
+    v = nav.start_vertex
+    for a in np.flatnonzero(nav.mdp.action_mask[v]):
+        n = max(1, round(nav.durations[v, a] / timed.slice))
+        assert timed.steps[v, a] == n
+        s2 = timed.successor(2 * S + v, int(a))
+        assert s2 == (2 + n) * S + nav.targets[v, a]
+        assert timed.successor(2 * S + v, int(a), arrived=False) == (2 + n) * S + v
+        row = timed.mdp.transition_matrix()[[(2 * S + v) * timed.n_actions + int(a)]]
+        p = nav.mdp.transition_matrix()[[v * nav.n_actions + int(a)]].toarray().ravel()
+        got = row.toarray().ravel()
+        np.testing.assert_allclose(got[(2 + n) * S : (3 + n) * S], p)
+    # wait: one slice later, same vertex; none in the last slice (which is frozen)
+    wa = timed.wait_action
+    assert timed.successor(v, wa) == S + v
+    last = (timed.n_slices - 1) * S + v
+    assert not timed.mdp.action_mask[last, wa]
+    with pytest.raises(WorldError, match="not available"):
+        timed.successor(last, wa)
+    # the last slice loops on itself
+    a = int(np.flatnonzero(nav.mdp.action_mask[v])[0])
+    assert timed.successor(last, a) == (timed.n_slices - 1) * S + nav.targets[v, a]
+
+
+def test_features_are_scored_at_the_slice_time(walker):
+    nav, timed = walker
+    scene, S = timed.scene, nav.n_states
+    v = nav.start_vertex
+    a = int(np.flatnonzero(nav.mdp.action_mask[v])[0])
+    tr = nav.trajectory(v, a)
+    for k in (0, 3, 9):
+        want = scene.path_features(tr, nav.dt, t0=float(k))
+        np.testing.assert_allclose(timed.mdp.features[k * S + v, a], want, rtol=1e-12)
+    # the wait stands at the vertex pose for one slice
+    stand = np.repeat(nav.poses[v][None], 11, axis=0)
+    want = scene.path_features(stand, nav.dt, t0=4.0)
+    np.testing.assert_allclose(timed.mdp.features[4 * S + v, timed.wait_action], want)
+    assert timed.mdp.features[4 * S + v, timed.wait_action, 2] == pytest.approx(1.0)
+    # the last slice is the scene frozen at its time
+    t_last = timed.time_of_slice(timed.n_slices - 1)
+    frozen = Scene(
+        scene.area, scene.start, scene.goal,
+        people=scene.at_time(t_last).people, feature_names=scene.feature_names,
+    )  # fmt: skip
+    np.testing.assert_allclose(
+        timed.mdp.features[(timed.n_slices - 1) * S + v, a], frozen.path_features(tr, nav.dt)
+    )
+
+
+def test_static_scene_values_equal_the_navigation_graph_at_every_slice(static):
+    nav, timed = static
+    Qs = policy_iteration(nav, W).V
+    Vt = policy_iteration(timed, W).V.reshape(timed.n_slices, nav.n_states)
+    np.testing.assert_allclose(Vt, np.broadcast_to(Qs, Vt.shape), atol=1e-9)
+
+
+def test_optimal_policy_waits_or_detours_for_a_crossing_walker(walker):
+    nav, timed = walker
+    # the time-invariant graph's policy drives the straight line into the walker
+    verts, acts = nav.vertex_path(optimal_policy(nav, W))
+    static_cost, _ = _cost_in_moving_scene(timed, zip(verts[:-1], acts, strict=True))
+    pairs = _greedy_pairs(timed, optimal_q(timed, W))
+    timed_cost, _ = _cost_in_moving_scene(timed, pairs)
+    waits = sum(a == timed.wait_action for _, a in pairs)
+    path = [v for v, a in pairs if a != timed.wait_action]
+    assert waits > 0 or path != list(verts[:-1])
+    assert timed_cost[0] < 0.5 * static_cost[0]  # far less social disturbance
+    assert pairs and timed.vertex_of(timed.successor(
+        timed.state(pairs[-1][0], 0.0), pairs[-1][1])) == nav.goal_vertex  # fmt: skip
+
+
+def test_with_features_plans_like_the_world(walker):
+    nav, timed = walker
+    mdp = timed.with_features(timed.features)
+    np.testing.assert_allclose(optimal_q(mdp, W), optimal_q(timed, W))
+    with pytest.raises(WorldError, match="shape"):
+        timed.with_features(timed.features[:, :, :2])
+
+
+def test_without_wait(walker):
+    nav, _ = walker
+    timed = build_timed_graph(nav, slice=2.0, n_slices=5, wait=False)
+    assert timed.n_actions == nav.n_actions and timed.wait_action is None
+    assert timed.n_states == 5 * nav.n_states and timed.horizon == 8.0
+
+
+def test_bad_input(walker):
+    nav, timed = walker
+    with pytest.raises(WorldError, match="NavigationGraph"):
+        build_timed_graph(timed.world)
+    with pytest.raises(ParameterError, match="slice"):
+        build_timed_graph(nav, slice=0.0)
+    with pytest.raises(ParameterError, match="slice"):
+        build_timed_graph(nav, slice=0.05)
+    with pytest.raises(ParameterError, match="n_slices"):
+        build_timed_graph(nav, n_slices=1)
+    with pytest.raises(ParameterError, match="wait"):
+        build_timed_graph(nav, wait="yes")
+    with pytest.raises(WorldError, match="vertex"):
+        timed.state(nav.n_states, 0.0)
+    with pytest.raises(WorldError, match="before"):
+        timed.state(0, -1.0)
+    with pytest.raises(WorldError, match="state"):
+        timed.vertex_of(timed.n_states)
+    with pytest.raises(WorldError, match="not available"):
+        timed.trajectory(nav.goal_vertex, 0)
