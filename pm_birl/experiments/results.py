@@ -288,6 +288,74 @@ class NavigationResult:
         """Controllers of the graph."""
         return int(self.graph.n_edges)
 
+    def weight_draws(self) -> np.ndarray:
+        """The learned weights as draws: the fit's posterior draws of ``w``, or the point.
+
+        Returns
+        -------
+        ndarray, shape (D, K)
+            ``D = chains x draws`` of ``fit.idata["posterior"]["w"]`` when the fit sampled
+            (NUTS, ADVI, PolicyWalk); ``[w_learned]`` (``D = 1``) for a point estimate
+            (MAP: ``posterior.attrs["point_estimate"]``) or a fit without a posterior.
+        """
+        idata = getattr(self.fit, "idata", None)
+        try:
+            post = idata["posterior"]
+            w = post["w"]
+        except (KeyError, TypeError):
+            return np.asarray(self.w_learned, dtype=np.float64)[None]
+        if post.attrs.get("point_estimate") or w.sizes["chain"] * w.sizes["draw"] <= 1:
+            return np.asarray(self.w_learned, dtype=np.float64)[None]
+        other = [d for d in w.dims if d not in ("chain", "draw")]
+        flat = w.transpose("chain", "draw", *other).values
+        return np.asarray(flat, dtype=np.float64).reshape(-1, flat.shape[-1])
+
+    def costmap(
+        self,
+        *,
+        resolution: float = 0.1,
+        time: float | None = None,
+        quantile: float = 0.95,
+        headings: int | str = 16,
+        inflation: float | None = None,
+    ):
+        """The learned cost rate over the result's scene, for a motion planner.
+
+        :func:`pm_birl.experiments.costmap.costmap` of :meth:`weight_draws` (posterior
+        draws where the fit has them, else the learned point) on ``graph.scene``, the
+        weight columns in the order of the experiment's features.
+
+        Parameters
+        ----------
+        resolution : float, default 0.1
+            Cell size (m), > 0.
+        time : float, optional
+            Scene time (s) of the people; the scene's clock by default.
+        quantile : float, default 0.95
+            Level of the layer ``upper``, in ``(0, 1)``.
+        headings : int or "goal", default 16
+        inflation : float, optional
+            As for :func:`~pm_birl.experiments.costmap.costmap`.
+
+        Returns
+        -------
+        xarray.Dataset
+            Dims ``("y", "x")`` (m); layers ``mean``, ``upper`` and ``lethal``; see
+            :func:`~pm_birl.experiments.costmap.costmap`.
+        """
+        from pm_birl.experiments.costmap import costmap
+
+        return costmap(
+            self.graph.scene,
+            self.weight_draws(),
+            resolution=resolution,
+            time=time,
+            quantile=quantile,
+            headings=headings,
+            feature_names=tuple(self.experiment.feature_names),
+            inflation=inflation,
+        )
+
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready summary (NaN and inf become None)."""
         names = list(self.experiment.feature_names)
