@@ -375,3 +375,40 @@ def test_plot_costmap(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ParameterError, match="`variable`"):
         plot_costmap(cm, variable="nope")
+
+
+def test_polite_map_charges_cutting_between_a_pair_and_rude_barely():
+    scene = lobby(rng=0)
+    a, b = scene.relations[0]
+    mid = scene.people.positions[[a, b]].mean(0)
+    maps = {
+        name: costmap(
+            scene, reference_weights(name, feature_names=scene.feature_names), resolution=0.1
+        )["mean"]
+        for name in ("polite", "rude")
+    }
+    at = {k: float(m.sel(x=mid[0], y=mid[1], method="nearest")) for k, m in maps.items()}
+    # polite: relation 2 + social 1.35 at most, about 2 between the pair; rude has no
+    # relation or social cost, and its goal deviation is 0 at the best heading
+    assert at["polite"] > 1.0
+    assert at["rude"] == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.slow
+def test_costmap_of_a_real_navigation_run(tmp_path):
+    from pm_birl.experiments.navigation import run_navigation_experiment
+
+    exp = NavigationExperiment(
+        behaviour="polite", seed=0, max_vertices=60, n_initial=5, iterations=2,
+        n_demonstrations=3,
+    )  # fmt: skip
+    r = run_navigation_experiment(exp)  # MAP: one point
+    cm = r.costmap(resolution=0.2, quantile=0.9)
+    want = costmap(r.graph.scene, r.w_learned, resolution=0.2, quantile=0.9)
+    xr.testing.assert_identical(cm, want)
+    assert cm.attrs["point_estimate"] == 1
+    write_ros_map(cm, tmp_path / "polite.yaml")
+    back = read_ros_map(tmp_path / "polite.yaml")
+    free = ~cm["lethal"].values
+    span = np.ptp(cm["mean"].values[free])
+    np.testing.assert_allclose(back.values[free], cm["mean"].values[free], atol=span / 198 + 1e-12)
