@@ -56,6 +56,7 @@ from pydantic import Field, Strict, field_validator, model_validator
 from pm_birl._progress import progress_bar, resolve
 from pm_birl.errors import ParameterError
 from pm_birl.experiments.behaviours import DEFAULT_TIME_COST
+from pm_birl.experiments.crowd_metrics import CLOSED_LOOP_METRIC_NAMES
 from pm_birl.experiments.results import json_float, write_png
 from pm_birl.experiments.schema import (
     NON_NEGATIVE,
@@ -108,7 +109,7 @@ CARD_TABLES: dict[str, dict[str, CardKey]] = {
     "world": {"kind": ("airport",)}
     | same_names("seed", "max_vertices", "n_initial", "max_rounds", "connection_radius")
     | same_names("discount", "slice", "n_slices"),
-    "scene": same_names("n_groups", "n_singles", "n_flow", "n_walkers"),
+    "scene": same_names("n_people", "n_groups", "n_singles", "n_flow", "n_walkers"),
     "behaviour": {"names": "behaviours", "time_cost": "time_cost"},
     "demonstrations": same_names("n_demonstrations")
     | {"expert": ("boltzmann", "optimal")}
@@ -132,10 +133,14 @@ class AirportExperiment(Config):
         :data:`COMPARED`.
     seed : int, default 0
         The one seed (see the module notes), >= 0.
+    n_people : int or None
+        All the people of :func:`~pm_birl.worlds.navigation.presets.busy_airport` at once
+        (split by :func:`~pm_birl.worlds.navigation.presets.airport_counts`), >= 2; then
+        none of the four counts below may be given. None (default): the counts.
     n_groups, n_singles, n_flow, n_walkers : int or None
         People of :func:`~pm_birl.worlds.navigation.presets.busy_airport`: related
-        groups standing, single people, flow members, walkers toward the goal; None
-        (default) takes the preset's own number.
+        groups, single people, flow members, walkers toward the goal (at most 4); None
+        (default) takes the preset's own number (3, 3, 8, 3: 21 people).
     max_vertices : int, default 150
         Graph builder: most vertices, in ``[3, 300]``.
     n_initial : int, default 80
@@ -148,9 +153,10 @@ class AirportExperiment(Config):
         Discount of the graph's MDP, in ``[0, 1)``.
     slice : float, default 1.0
         Seconds per time slice of the timed graph, > 0.
-    n_slices : int, default 30
+    n_slices : int or None
         Time slices ``K`` of the timed graph (the last is the scene frozen at its time),
-        >= 2.
+        >= 2; None (default): twice the fastest path's time, at least 20
+        (:func:`~pm_birl.worlds.navigation.timed.build_timed_graph`).
     time_cost : float, default 0.1
         Cost per second on the ``time`` feature.
     n_demonstrations : int, default 10
@@ -188,17 +194,18 @@ class AirportExperiment(Config):
 
     behaviours: _Names = AIRPORT_BEHAVIOURS
     seed: integer(0) = 0
+    n_people: optional(integer(2), "the four counts") = None
     n_groups: optional(integer(0), "the preset's number") = None
     n_singles: optional(integer(0), "the preset's number") = None
     n_flow: optional(integer(0), "the preset's number") = None
-    n_walkers: optional(integer(0), "the preset's number") = None
+    n_walkers: optional(integer(0, 4), "the preset's number") = None
     max_vertices: integer(3, 300) = 150
     n_initial: integer(0) = 80
     max_rounds: integer(0) = 200
     connection_radius: POSITIVE = 1.8
     discount: UNIT = 0.99
     slice: POSITIVE = 1.0
-    n_slices: integer(2) = 30
+    n_slices: optional(integer(2), "twice the fastest path's time, at least 20") = None
     time_cost: NON_NEGATIVE = DEFAULT_TIME_COST
     n_demonstrations: integer(1) = 10
     expert_beta: optional(POSITIVE, "the optimal expert") = 5.0
@@ -234,6 +241,12 @@ class AirportExperiment(Config):
     @model_validator(mode="after")
     def _consistent(self) -> AirportExperiment:
         """Checks between fields (raise ParameterError, never a pydantic error)."""
+        counts = {k: v for k, v in self.scene_kwargs().items() if k != "n_people"}
+        if self.n_people is not None and counts:
+            raise ParameterError(
+                f"AirportExperiment `n_people` = {self.n_people} sets every count of the "
+                f"scene, so {sorted(counts)} must be left out (None)"
+            )
         if self.n_policy_runs > self.draws * self.chains:
             raise ParameterError(
                 f"AirportExperiment `n_policy_runs` = {self.n_policy_runs} exceeds the "
@@ -244,7 +257,7 @@ class AirportExperiment(Config):
 
     def scene_kwargs(self) -> dict[str, int]:
         """Keywords of :func:`~pm_birl.worlds.navigation.presets.busy_airport` (those set)."""
-        names = ("n_groups", "n_singles", "n_flow", "n_walkers")
+        names = ("n_people", "n_groups", "n_singles", "n_flow", "n_walkers")
         return {n: getattr(self, n) for n in names if getattr(self, n) is not None}
 
     def graph_kwargs(self) -> dict[str, Any]:
@@ -371,15 +384,24 @@ def metric_distances(metrics: Mapping[str, float], references) -> dict[str, floa
     return out
 
 
-def _summary_table(rows):
-    """Median and 90% interval of each column of a runs x metrics table."""
-    import pandas as pd
+#: The metrics of the distance between behaviours: every closed-loop metric but the
+#: outcome ones (success and collisions are reported, and targeted, on their own).
+DISTANCE_METRICS: tuple[str, ...] = tuple(
+    m for m in CLOSED_LOOP_METRIC_NAMES if m not in ("success", "collisions")
+)
 
-    return pd.DataFrame(
-        [interval(rows[m].to_numpy()) for m in rows.columns],
-        index=list(rows.columns),
-        columns=["median", "lo", "hi"],
-    )
+
+def _summary_table(rows):
+    """Median and 90% interval of each metric over runs (a runs x metrics table).
+
+    :func:`~pm_birl.experiments.crowd_metrics.closed_loop_summary` as a
+    ``pandas.DataFrame``: rows the metrics, columns ``median``, ``lower``, ``upper``,
+    ``n_defined``.
+    """
+    from pm_birl.experiments.crowd_metrics import closed_loop_summary
+
+    summary = closed_loop_summary(rows)
+    return summary[["median", "lower", "upper", "n_defined"]].to_dataframe()
 
 
 def _interval_dict(table) -> dict[str, dict[str, float | None]]:
@@ -493,8 +515,8 @@ class BehaviourOutcome:
         Returns
         -------
         pandas.DataFrame
-            Rows: the features; columns ``true``, ``map``, ``median``, ``lo``, ``hi``,
-            ``covered`` (the generating weight inside the interval).
+            Rows: the features; columns ``true``, ``map``, ``median``, ``lower``,
+            ``upper``, ``covered`` (the generating weight inside the interval).
         """
         import pandas as pd
 
@@ -505,7 +527,7 @@ class BehaviourOutcome:
             t = float(self.w_true[k])
             rows.append([t, float(self.w_map[k]), med, lo, hi, bool(lo <= t <= hi)])
         return pd.DataFrame(
-            rows, index=names, columns=["true", "map", "median", "lo", "hi", "covered"]
+            rows, index=names, columns=["true", "map", "median", "lower", "upper", "covered"]
         )
 
     @property
@@ -516,7 +538,7 @@ class BehaviourOutcome:
     @property
     def success_rate(self) -> float:
         """Fraction of closed-loop runs that reached the goal without a collision."""
-        return float(np.mean([r.reached and r.collisions == 0 for r in self.runs]))
+        return float(self.metrics["success"].mean())
 
     @property
     def collisions(self) -> np.ndarray:
@@ -555,8 +577,8 @@ class BehaviourOutcome:
             "cosine": {
                 "posterior_mean": json_float(self.cosine),
                 "median": json_float(cos[0]),
-                "lo": json_float(cos[1]),
-                "hi": json_float(cos[2]),
+                "lower": json_float(cos[1]),
+                "upper": json_float(cos[2]),
             },
             "distances": {b: json_float(d) for b, d in self.distances.items()},
             "closest": self.closest,
@@ -611,8 +633,8 @@ class AirportResult:
         Returns
         -------
         pandas.DataFrame
-            Index ``(behaviour, metric)``, columns ``median``, ``lo``, ``hi``, and the
-            reference's median as ``expert``.
+            Index ``(behaviour, metric)``, columns ``median``, ``lower``, ``upper``,
+            ``n_defined`` and the reference's median as ``expert``.
         """
         import pandas as pd
 
@@ -641,9 +663,7 @@ class AirportResult:
         """
         refs = {
             b: {
-                "success_rate": json_float(
-                    np.mean([r.reached and r.collisions == 0 for r in ref.runs])
-                ),
+                "success_rate": json_float(ref.metrics["success"].mean()),
                 "n_runs": len(ref.runs),
                 "weights": [float(x) for x in ref.weights],
                 "metrics": _interval_dict(ref.summary),
@@ -656,7 +676,7 @@ class AirportResult:
             "graph": {
                 "n_vertices": int(self.graph.n_states),
                 "n_edges": int(self.graph.n_edges),
-                "n_slices": int(self.experiment.n_slices),
+                "n_slices": int(self.timed.n_states // self.timed.n_vertices),
                 "n_timed_states": int(self.timed.world.n_states),
             },
             "references": refs,
@@ -687,7 +707,7 @@ class AirportResult:
 # --- the figure -------------------------------------------------------------------------------
 #: The figure's axes: functionality (y) against two normativeness metrics (x).
 FUNCTIONALITY = "time_to_goal"
-NORMATIVENESS: tuple[str, ...] = ("personal_intrusion_time", "group_crossings")
+NORMATIVENESS: tuple[str, ...] = ("personal_time", "group_crossings")
 
 
 def plot_normativeness(result: AirportResult, *, axes=None):
@@ -723,8 +743,8 @@ def plot_normativeness(result: AirportResult, *, axes=None):
             x, y = s.loc[xm], s.loc[FUNCTIONALITY]
             ax.errorbar(
                 x["median"], y["median"],
-                xerr=[[x["median"] - x["lo"]], [x["hi"] - x["median"]]],
-                yerr=[[y["median"] - y["lo"]], [y["hi"] - y["median"]]],
+                xerr=[[x["median"] - x["lower"]], [x["upper"] - x["median"]]],
+                yerr=[[y["median"] - y["lower"]], [y["upper"] - y["median"]]],
                 fmt="o", color=colours[b], capsize=3, label=f"{b} (learned)",
             )  # fmt: skip
         for b, ref in result.references.items():
@@ -771,7 +791,7 @@ def _closed_loop_runs(timed, weights, n, *, rng, exp: AirportExperiment):
                 )
             )
         )  # fmt: skip
-    return runs, pd.DataFrame(rows, dtype=np.float64)
+    return runs, pd.DataFrame(rows, columns=list(CLOSED_LOOP_METRIC_NAMES), dtype=np.float64)
 
 
 def run_airport_experiment(
@@ -880,7 +900,7 @@ def _run(exp: AirportExperiment, bar, shown: bool) -> AirportResult:
         )
         seconds["closed_loop"] = time.perf_counter() - t
         medians = _summary_table(table)["median"]
-        distances = metric_distances(medians, ref_table)
+        distances = metric_distances(medians, ref_table[list(DISTANCE_METRICS)])
         outcomes[b] = BehaviourOutcome(
             behaviour=b, w_true=weights[b], demonstrations=demos, fit=fit, posterior=post,
             diagnosis=diagnosis, draws=draws, run_weights=draws[pick], runs=runs,
@@ -917,7 +937,7 @@ def experiment_from_tables(tables: Mapping[str, Any], *, source: str) -> Airport
     The tables and keys (:data:`CARD_TABLES`; a key left out takes the field's default):
     ``[world]`` ``kind = "airport"`` (required), ``seed``, ``max_vertices``,
     ``n_initial``, ``max_rounds``, ``connection_radius``, ``discount``, ``slice``,
-    ``n_slices``; ``[scene]`` ``n_groups``, ``n_singles``, ``n_flow``, ``n_walkers``;
+    ``n_slices``; ``[scene]`` ``n_people``, ``n_groups``, ``n_singles``, ``n_flow``, ``n_walkers``;
     ``[behaviour]`` ``names`` (the field ``behaviours``), ``time_cost``;
     ``[demonstrations]`` ``n_demonstrations``, ``expert`` (``"boltzmann"`` or
     ``"optimal"``, which must not come with ``expert_beta``), ``expert_beta``;

@@ -40,7 +40,8 @@ def test_defaults_and_round_trip():
         ({"behaviours": ["no_merge"]}, r"`behaviours` must be .*no_merge"),
         ({"behaviours": []}, r"`behaviours` must be a non-empty list"),
         ({"slice": 0}, r"`slice` must be a finite number > 0, got 0"),
-        ({"n_slices": 1}, r"`n_slices` must be an integer >= 2"),
+        ({"n_slices": 1}, r"`n_slices` must be None .* or an integer >= 2"),
+        ({"n_people": 30, "n_flow": 4}, r"`n_people` = 30 sets every count.*n_flow"),
         ({"jacobian": 1}, r"`jacobian` must be true or false"),
         ({"n_policy_runs": 9, "draws": 2, "chains": 4}, r"`n_policy_runs` = 9 exceeds the 8"),
         ({"posterior_method": "map"}, r"`posterior_method` must be one of \['nuts'\]"),
@@ -78,7 +79,7 @@ def _card(tmp_path, text: str) -> Path:
     ("old", "new", "match"),
     [
         ('names = ["polite"]', 'names = ["polite", "x"]', r"behaviour\.names\[1\] = \"x\""),
-        ("n_slices = 30", "n_slices = 1.5", r"world\.n_slices = 1\.5 \(a float\)"),
+        ("n_flow = 8", "n_flow = 1.5", r"scene\.n_flow = 1\.5 \(a float\)"),
         ("[closed_loop]", "[closed_loop]\nlaps = 2", r"unknown key closed_loop\.laps"),
         ('expert = "boltzmann"', 'expert = "optimal"', r"no expert_beta with expert"),
         ('method = "nuts"', 'method = "advi"', r"posterior\.method = \"advi\""),
