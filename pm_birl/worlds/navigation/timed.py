@@ -36,6 +36,27 @@ planner, Op, likelihood and :func:`~pm_birl.fitting.trajectory.fit_trajectory_bi
 it unchanged; :meth:`TimedGraph.state`, :meth:`TimedGraph.vertex_of` and
 :meth:`TimedGraph.time_of` map ``(vertex, time)`` to states and back.
 
+Re-scoring in a receding window
+-------------------------------
+The features of the build are the crowd model's prediction from the scene's initial
+people. While a robot drives, the people do something else (they react to it, and the
+world is not the model), so :meth:`TimedGraph.rescored` re-scores the slices of a window
+``[t_now, t_now + window]`` against a new prediction, :func:`predict_crowd`: the scene's
+social-force model run forward from the people's *observed* positions and velocities at
+``t_now`` (the robot is not in the prediction: its future is what is being planned).
+Slices after the window keep their build-time features. The current slice's controllers
+are scored from ``t_now`` itself (the robot starts them now), later slices from their
+slice time, against the prediction interpolated linearly in time (its step is 0.2 s by
+default; see :func:`predict_crowd`). With
+``from_state`` only the controllers the robot can reach within the window from that
+state are re-scored: the others do not change that state's ``Q``.
+:class:`Replanner` does this at every decision of a closed-loop run: it keeps the values
+of the slices after the window for one reward (solved once), re-scores the reachable
+controllers of the window and solves the window by backward induction (exact: every
+transition but those of the last slice goes to a later slice; the last slice is solved by
+policy iteration when the window reaches it). ``benchmarks/bench_closed_loop.py``
+measures it.
+
 Choosing the slice width and the number of slices
 -------------------------------------------------
 Measured on ``presets.airport(rng=0)`` with its 150-vertex graph (1570 controllers of
@@ -73,18 +94,35 @@ import math
 
 import numpy as np
 
-from pm_birl._validation import as_finite_float_array, check_int, check_real
+from pm_birl._validation import as_finite_float_array, check_int, check_real, check_weights
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.mdp import CompiledMDP
 from pm_birl.worlds.graph import ControllerGraph
+from pm_birl.worlds.navigation.crowd import exempt_pairs
+from pm_birl.worlds.navigation.features import compute_rates
+from pm_birl.worlds.navigation.geometry import Circle, Rectangle
 from pm_birl.worlds.navigation.graph import NavigationGraph
 
-__all__ = ["TimedGraph", "build_timed_graph", "fastest_time"]
+__all__ = [
+    "CrowdPrediction",
+    "Replanner",
+    "TimedGraph",
+    "build_timed_graph",
+    "fastest_time",
+    "predict_crowd",
+]
 
 logger = logging.getLogger(__name__)
 
 #: Slices of a time are ``floor((t - t_origin) / slice + _EPS)``.
 _EPS = 1e-9
+#: A person who moves more than this (m) between two prediction instants re-entered a flow
+#: upstream (as in the scene's own interpolation).
+_JUMP = 1.0
+#: Default re-scoring window (s).
+DEFAULT_WINDOW = 6.0
+#: Default step (s) of the crowd prediction of a re-scoring.
+DEFAULT_STEP = 0.2
 
 
 def fastest_time(nav: NavigationGraph) -> float:
@@ -299,6 +337,7 @@ class TimedGraph:
             feats[k] = self._slice_features_exact(k)
         self._features = feats.reshape(self.n_slices * Sn, A, -1)
         self._world = self._compile(self._features)
+        self._scorer = _Scorer(self)
         logger.info("timed graph: %r", self)
 
     # --- construction ---------------------------------------------------------------
@@ -501,8 +540,673 @@ class TimedGraph:
             feature_names=m.feature_names, start_states=m.start_states,
         )  # fmt: skip
 
+    def rescored(
+        self,
+        positions,
+        velocities,
+        *,
+        time: float,
+        window: float = DEFAULT_WINDOW,
+        headings=None,
+        from_state: int | None = None,
+        step: float | None = None,
+    ) -> np.ndarray:
+        """Features with the slices of ``[time, time + window]`` re-scored from an observed crowd.
+
+        See :mod:`pm_birl.worlds.navigation.timed` (re-scoring in a receding window).
+
+        Parameters
+        ----------
+        positions, velocities : array_like, shape (P, 2)
+            The people's observed positions (m) and velocities (m/s) at ``time``.
+        time : float
+            Absolute time (s) of the observation, ``>= t_origin``.
+        window : float, default 6.0
+            Seconds re-scored, >= 0 (the slices that hold ``time`` .. ``time + window``).
+        headings : array_like, shape (P,), optional
+            Observed headings (see :func:`predict_crowd`).
+        from_state : int, optional
+            Re-score only the controllers reachable within the window from this timed state
+            (whose slice must be ``time``'s); all of the window by default.
+        step : float, optional
+            The prediction's step (s); 0.2 by default.
+
+        Returns
+        -------
+        ndarray, shape (S, A, K)
+            The build-time features with the window's (reachable) pairs replaced; plan on them
+            with :meth:`with_features`.
+
+        Raises
+        ------
+        WorldError
+            For crowd arrays of the wrong shape, a time before ``t_origin``, or a
+            ``from_state`` that is not a state of ``time``'s slice.
+        ParameterError
+            For a negative ``window``.
+        """
+        k0, k1 = _window(self, time, window)
+        vertex = None
+        if from_state is not None:
+            s = self._check_state(from_state)
+            if s // self._Sn != k0:
+                raise WorldError(
+                    f"`from_state` = {from_state!r} is at slice {s // self._Sn}, but `time` = "
+                    f"{time!r} is in slice {k0}"
+                )
+            vertex = s % self._Sn
+        h = DEFAULT_STEP if step is None else check_real("step", step, lower=0.0, strict=True)
+        pred = _prediction_for(self, positions, velocities, time, k1, headings, h)
+        out = self._features.copy().reshape(self.n_slices, self._Sn, self._A, -1)
+        for k, v, a, f in _rescore_pairs(self, pred, k0, k1, _reachable(self, k0, k1, vertex)):
+            out[k, v, a] = f
+        return out.reshape(self.n_states, self._A, -1)
+
+    def q_values(self, w, *, features=None) -> np.ndarray:
+        """Optimal ``Q*[s, a]`` of the reward ``features @ w`` by backward induction over slices.
+
+        Exact (every transition goes to a later slice but those of the last, frozen slice,
+        which is solved by policy iteration) and much faster than a generic solver on the
+        timed world; equal to :func:`pm_birl.planning.optimal_q` (tested).
+
+        Parameters
+        ----------
+        w : array_like, shape (K,)
+            Reward weights.
+        features : array_like, shape (S, A, K), optional
+            E.g. :meth:`rescored`'s; the build-time features by default.
+
+        Returns
+        -------
+        ndarray, shape (S, A)
+            ``-inf`` for unavailable pairs, 0 in the goal states (the planner's convention).
+        """
+        w = check_weights("w", w, self.feature_names)
+        f = self._features if features is None else np.asarray(features, dtype=np.float64)
+        if f.shape != self._features.shape:
+            raise WorldError(f"`features` must have shape {self._features.shape}, got {f.shape}")
+        R = (f @ w).reshape(self.n_slices, self._Sn, self._A)
+        return _values(self, R)[0]
+
     def __repr__(self) -> str:
         return (
             f"TimedGraph(S={self.n_states} = {self.n_slices} slices x {self._Sn} vertices, "
             f"A={self._A}, slice={self.slice} s, horizon={self.horizon} s, wait={self.wait})"
         )
+
+
+# --------------------------------------------------------------------------------------
+# crowd prediction from an observed state
+# --------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True, eq=False)
+class CrowdPrediction:
+    """The people predicted forward from an observed state, on a regular time grid.
+
+    Attributes
+    ----------
+    time : float
+        Absolute time (s) of row 0, the observation.
+    step : float
+        Seconds between rows.
+    positions : ndarray, shape (M + 1, P, 2)
+    velocities : ndarray, shape (M + 1, P, 2)
+    headings : ndarray, shape (M + 1, P)
+        Direction of walking, kept while a person stands still.
+    speeds : ndarray, shape (M + 1, P)
+    """
+
+    time: float
+    step: float
+    positions: np.ndarray
+    velocities: np.ndarray
+    headings: np.ndarray
+    speeds: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        """Seconds covered, ``M * step``."""
+        return (self.positions.shape[0] - 1) * self.step
+
+
+def _people_state(scene, positions, velocities, headings):
+    P = len(scene.people)
+    pos = as_finite_float_array("positions", positions, ndim=2, error=WorldError)
+    vel = as_finite_float_array("velocities", velocities, ndim=2, error=WorldError)
+    for name, arr in (("positions", pos), ("velocities", vel)):
+        if arr.shape != (P, 2):
+            raise WorldError(
+                f"`{name}` must have shape (P, 2) = ({P}, 2), one row per person of the "
+                f"scene, got {arr.shape}"
+            )
+    if headings is None:
+        moving = np.hypot(vel[:, 0], vel[:, 1]) > 1e-6
+        head = np.where(moving, np.arctan2(vel[:, 1], vel[:, 0]), scene.people.headings)
+    else:
+        head = as_finite_float_array("headings", headings, ndim=1, error=WorldError)
+        if head.shape != (P,):
+            raise WorldError(f"`headings` must have shape (P,) = ({P},), got {head.shape}")
+    return pos, vel, head
+
+
+def predict_crowd(
+    scene,
+    positions,
+    velocities,
+    *,
+    time: float,
+    duration: float,
+    step: float = 0.2,
+    headings=None,
+) -> CrowdPrediction:
+    """Predict the people of a scene from an observed state with the scene's crowd model.
+
+    The same social-force model as the scene's own
+    (:func:`~pm_birl.worlds.navigation.crowd.crowd_trajectory`: desired velocities of
+    :attr:`People.desired_velocities` or the flow's, related people exempt, obstacles,
+    lanes and flow recycling), in one loop whose people-people and pillar terms are
+    vectorised over all pairs at once (tested against ``crowd_trajectory`` to 1e-9 m).
+    A static scene (no crowd model) predicts that everyone stays where observed.
+
+    Parameters
+    ----------
+    scene : Scene
+    positions, velocities : array_like, shape (P, 2)
+        The people's observed positions (m) and velocities (m/s), in the scene's order.
+    time : float
+        Absolute time (s) of the observation.
+    duration : float
+        Seconds to predict, >= 0.
+    step : float, default 0.2
+        Integration step and spacing of the result (s), > 0. Measured against the
+        scene's own 0.05 s on airports of 30 people and the corridor: 0.2 s is within
+        3 cm (median) and 10 cm (largest) of it over 16 s, at a quarter of the cost.
+    headings : array_like, shape (P,), optional
+        Observed headings; by default the direction of each velocity, or the scene's
+        initial heading of a person who stands still.
+
+    Returns
+    -------
+    CrowdPrediction
+        ``ceil(duration / step) + 1`` rows.
+
+    Raises
+    ------
+    WorldError
+        For arrays of the wrong shape or non-finite values, a negative duration or a
+        non-positive step.
+    """
+    t = check_real("time", time, error=WorldError)
+    dur = check_real("duration", duration, lower=0.0, error=WorldError)
+    h = check_real("step", step, lower=0.0, strict=True, error=WorldError)
+    pos, vel, head = _people_state(scene, positions, velocities, headings)
+    n = max(0, math.ceil(dur / h - 1e-9))
+    P = pos.shape[0]
+    out_p = np.empty((n + 1, P, 2))
+    out_v = np.empty((n + 1, P, 2))
+    out_h = np.empty((n + 1, P))
+    out_p[0], out_v[0], out_h[0] = pos, vel, head
+    model = getattr(scene, "crowd", None)
+    if model is None or P == 0:
+        out_p[1:], out_v[1:], out_h[1:] = pos, vel, head
+    else:
+        _integrate(scene, model, pos, vel, head, h, out_p, out_v, out_h)
+    speeds = np.hypot(out_v[..., 0], out_v[..., 1])
+    return CrowdPrediction(t, h, out_p, out_v, out_h, speeds)
+
+
+def _integrate(scene, model, pos, vel, head, h, out_p, out_v, out_h) -> None:
+    """Semi-implicit Euler steps of the social-force model, written into ``out_*[1:]``."""
+    P = pos.shape[0]
+    desired = np.array(scene.people.desired_velocities, dtype=np.float64)
+    flows = [fl for fl in scene.flows if fl.members.size]
+    for fl in flows:
+        desired[fl.members] = fl.speed * fl.direction
+    valid = ~exempt_pairs(P, scene.relations)
+    circles = [ob for ob in scene.obstacles if isinstance(ob, Circle)]
+    rects = [ob for ob in scene.obstacles if isinstance(ob, Rectangle)]
+    others = [ob for ob in scene.obstacles if not isinstance(ob, Circle | Rectangle)]
+    rb = np.array([r.bounds for r in rects]).reshape(-1, 4)
+    r_c = np.column_stack([(rb[:, 0] + rb[:, 2]) / 2, (rb[:, 1] + rb[:, 3]) / 2])
+    r_h = np.column_stack([(rb[:, 2] - rb[:, 0]) / 2, (rb[:, 3] - rb[:, 1]) / 2])
+    cc = np.array([c.center for c in circles]).reshape(-1, 2)
+    cr = np.array([c.radius for c in circles])
+    extents = []
+    for fl in flows:
+        r = fl.region.bounds
+        corners = np.array([[r[0], r[1]], [r[0], r[3]], [r[2], r[1]], [r[2], r[3]]])
+        proj = corners @ fl.direction
+        extents.append((float(proj.min()), float(proj.max()), np.array(r)))
+    tau, A, B, lam = model.tau, model.strength, model.range_, model.anisotropy
+    two_r, r_p = 2.0 * model.person_radius, model.person_radius
+    Ao, Bo = model.obstacle_strength, model.obstacle_range
+    pos, vel = pos.copy(), vel.copy()
+    prev = head.copy()
+    for m in range(1, out_p.shape[0]):
+        want = desired
+        if flows:
+            want = desired.copy()
+            for fl, (_, _, r) in zip(flows, extents, strict=True):
+                x = pos[fl.members]
+                want[fl.members] += model.lane_gain * (np.clip(x, r[:2], r[2:]) - x)
+        ax = (want[:, 0] - vel[:, 0]) / tau
+        ay = (want[:, 1] - vel[:, 1]) / tau
+        x, y = pos[:, 0], pos[:, 1]
+        if P > 1:
+            dx = x[:, None] - x[None, :]
+            dy = y[:, None] - y[None, :]
+            dist = np.sqrt(dx * dx + dy * dy)
+            ok = valid & (dist >= 1e-12)
+            inv = np.divide(1.0, dist, out=np.zeros_like(dist), where=ok)
+            sp_ = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)
+            inv_s = np.where(sp_ > 1e-9, 1.0 / np.where(sp_ > 1e-9, sp_, 1.0), 1.0)
+            ex, ey = vel[:, 0] * inv_s, vel[:, 1] * inv_s
+            cos_phi = -(ex[:, None] * dx + ey[:, None] * dy) * inv
+            coef = A * np.exp((two_r - dist) / B) * (lam + (1.0 - lam) * 0.5 * (1.0 + cos_phi))
+            coef *= inv
+            ax = ax + np.sum(coef * dx, axis=1)
+            ay = ay + np.sum(coef * dy, axis=1)
+        if cr.size:
+            ox = x[:, None] - cc[:, 0]
+            oy = y[:, None] - cc[:, 1]
+            rr = np.sqrt(ox * ox + oy * oy)
+            far = rr > 1e-12
+            safe = np.where(far, rr, 1.0)
+            nx = np.where(far, ox / safe, 1.0)
+            ny = np.where(far, oy / safe, 0.0)
+            mag = Ao * np.exp((r_p - (rr - cr)) / Bo)
+            ax = ax + np.sum(mag * nx, axis=1)
+            ay = ay + np.sum(mag * ny, axis=1)
+        if rb.shape[0]:
+            # Rectangle.distance_and_normal of every wall at once, shapes (P, R)
+            rx = x[:, None] - r_c[:, 0]
+            ry = y[:, None] - r_c[:, 1]
+            qx = np.abs(rx) - r_h[:, 0]
+            qy = np.abs(ry) - r_h[:, 1]
+            ox, oy = np.maximum(qx, 0.0), np.maximum(qy, 0.0)
+            out_len = np.sqrt(ox * ox + oy * oy)
+            d = out_len + np.minimum(np.maximum(qx, qy), 0.0)
+            sx, sy = np.where(rx >= 0, 1.0, -1.0), np.where(ry >= 0, 1.0, -1.0)
+            outside = out_len > 1e-12
+            inv_o = np.where(outside, 1.0 / np.where(outside, out_len, 1.0), 0.0)
+            x_axis = qx >= qy  # argmax picks the first (x) on a tie
+            nx = np.where(outside, sx * ox * inv_o, np.where(x_axis, sx, 0.0))
+            ny = np.where(outside, sy * oy * inv_o, np.where(x_axis, 0.0, sy))
+            mag = Ao * np.exp((r_p - d) / Bo)
+            ax = ax + np.sum(mag * nx, axis=1)
+            ay = ay + np.sum(mag * ny, axis=1)
+        for ob in others:
+            d, n = ob.distance_and_normal(pos)
+            mag = Ao * np.exp((r_p - d) / Bo)
+            ax = ax + mag * n[:, 0]
+            ay = ay + mag * n[:, 1]
+        vx = vel[:, 0] + h * ax
+        vy = vel[:, 1] + h * ay
+        cap = np.maximum(
+            model.max_speed_factor * np.sqrt(want[:, 0] ** 2 + want[:, 1] ** 2),
+            model.min_speed_cap,
+        )
+        sp_ = np.sqrt(vx * vx + vy * vy)
+        scale = np.where(sp_ > cap, cap / np.where(sp_ > 0, sp_, 1.0), 1.0)
+        vel = np.column_stack([vx * scale, vy * scale])
+        pos = pos + h * vel
+        for fl, (lo, hi, _) in zip(flows, extents, strict=True):
+            past = pos[fl.members] @ fl.direction > hi
+            if past.any():
+                pos[fl.members[past]] -= (hi - lo) * fl.direction
+        moving = sp_ * scale > 1e-6
+        prev = np.where(moving, np.arctan2(vel[:, 1], vel[:, 0]), prev)
+        out_p[m], out_v[m], out_h[m] = pos, vel, prev
+
+
+# --------------------------------------------------------------------------------------
+# re-scoring and replanning
+# --------------------------------------------------------------------------------------
+def _window(timed: TimedGraph, time: float, window) -> tuple[int, int]:
+    """First and last slice of the window ``[time, time + window]``."""
+    w = check_real("window", window, lower=0.0, error=ParameterError)
+    k0 = timed.slice_of(time)
+    k1 = timed.slice_of(time + w)
+    return k0, k1
+
+
+def _reachable(timed: TimedGraph, k0: int, k1: int, vertex: int | None) -> np.ndarray:
+    """``reach[i, v]``: vertex ``v`` at slice ``k0 + i`` can be reached from ``(vertex,
+    k0)`` within slices ``k0 .. k1`` (every vertex of every slice if ``vertex`` is None)."""
+    n = k1 - k0 + 1
+    Sn = timed.n_vertices
+    if vertex is None:
+        return np.ones((n, Sn), dtype=bool)
+    reach = np.zeros((n, Sn), dtype=bool)
+    reach[0, vertex] = True
+    K = timed.n_slices
+    for i in range(n):
+        k = k0 + i
+        vs = np.flatnonzero(reach[i])
+        if vs.size == 0:
+            continue
+        v, a = np.nonzero(timed._mask[k][vs])
+        v = vs[v]
+        kk = np.minimum(K - 1, k + timed.steps[v, a])
+        inside = kk <= k1
+        if k == K - 1:
+            inside &= kk == k  # the last slice loops on itself
+        v, a, kk = v[inside], a[inside], kk[inside]
+        u = timed._succ_u[v, a]  # (n, M)
+        live = timed._succ_p[v, a] > 0
+        rows = np.broadcast_to((kk - k0)[:, None], u.shape)[live]
+        reach[rows, u[live]] = True
+        reach[kk - k0, v] = True  # a failed controller stays at its vertex
+    return reach
+
+
+def _people_rows(pred: CrowdPrediction, t0: float, dt: float, n_rows: int, frozen: bool):
+    """People at ``t0 + j * dt`` for ``j < n_rows`` (one row if ``frozen``), from ``pred``."""
+    x = (t0 - pred.time) / pred.step
+    if frozen:
+        i = min(int(round(x)), pred.positions.shape[0] - 1)
+        return pred.positions[i : i + 1], pred.headings[i : i + 1], pred.speeds[i : i + 1]
+    ratio = dt / pred.step
+    idx = x + ratio * np.arange(n_rows)
+    last = pred.positions.shape[0] - 1
+    if idx[-1] > last + 1e-6:
+        raise WorldError(
+            f"the crowd prediction covers {pred.duration:.3g} s from t = {pred.time}, but "
+            f"{t0 + (n_rows - 1) * dt - pred.time:.3g} s are needed; predict further"
+        )
+    near = np.rint(idx)
+    if np.all(np.abs(idx - near) < 1e-6):  # on the grid: no interpolation
+        i = np.clip(near.astype(np.int64), 0, last)
+        return pred.positions[i], pred.headings[i], pred.speeds[i]
+    lo = np.clip(np.floor(idx).astype(np.int64), 0, last - 1)
+    frac = (idx - lo)[:, None, None]
+    a, b = pred.positions[lo], pred.positions[lo + 1]
+    jump = np.sum((b - a) ** 2, axis=-1, keepdims=True) > _JUMP**2
+    pos = np.where(jump, np.where(frac < 0.5, a, b), (1 - frac) * a + frac * b)
+    f2 = frac[..., 0]
+    speed = (1 - f2) * pred.speeds[lo] + f2 * pred.speeds[lo + 1]
+    return pos, pred.headings[np.where(f2 < 0.5, lo, lo + 1)[:, 0]], speed
+
+
+class _Scorer:
+    """Feature rates of padded trajectories against predicted people (one slice at a time)."""
+
+    #: trajectories are scored in groups padded to these fractions of the longest one
+    BUCKETS = (0.25, 0.5, 0.75, 1.0)
+
+    def __init__(self, timed: TimedGraph) -> None:
+        scene = timed.scene
+        self.timed = timed
+        self.names = tuple(scene.feature_names)
+        self.goal = np.asarray(scene.goal, dtype=np.float64)
+        self.relations = np.asarray(scene.relations, dtype=np.int64)
+        self.regions = np.array([fl.region.bounds for fl in scene.flows]).reshape(-1, 4)
+        self.dirs = np.array([fl.direction for fl in scene.flows]).reshape(-1, 2)
+        self.params = scene.feature_params
+        T_max = timed._pad.shape[2]
+        self.edges = sorted({max(1, math.ceil(f * T_max)) for f in self.BUCKETS})
+
+    def score(self, v, a, people, dt: float) -> np.ndarray:
+        """Features (n, F) of pairs ``(v, a)`` whose pose ``j`` meets people row ``j``."""
+        timed = self.timed
+        L = timed._lengths[v, a]
+        out = np.zeros((v.size, len(self.names)))
+        pos, head, speed = people
+        lo = 0
+        for T in self.edges:
+            sel = np.flatnonzero((L > lo) & (L <= T))
+            lo = T
+            if sel.size == 0:
+                continue
+            Tb = int(L[sel].max())
+            rows = slice(0, Tb) if pos.shape[0] > 1 else slice(0, 1)
+            rates = compute_rates(
+                timed._pad[v[sel], a[sel], :Tb],
+                names=self.names,
+                goal=self.goal,
+                positions=pos[rows],
+                headings=head[rows],
+                speeds=speed[rows],
+                relations=self.relations,
+                flow_regions=self.regions,
+                flow_directions=self.dirs,
+                params=self.params,
+            )
+            Ls = L[sel]
+            j = np.arange(Tb)[None, :]
+            wts = np.where(j < Ls[:, None], dt, 0.0)
+            wts[:, 0] *= 0.5
+            wts[np.arange(sel.size), Ls - 1] *= np.where(Ls > 1, 0.5, 0.0)
+            out[sel] = np.einsum("btf,bt->bf", rates, wts)
+        return out
+
+
+def _rescore_pairs(timed: TimedGraph, pred: CrowdPrediction, k0: int, k1: int, reach):
+    """Yield ``(k, v, a, features)`` for the reachable available pairs of slices k0..k1."""
+    scorer = timed._scorer
+    dt = timed._dt
+    K = timed.n_slices
+    F = timed._F
+    for i in range(k1 - k0 + 1):
+        k = k0 + i
+        v, a = np.nonzero(reach[i][:, None] & timed._mask[k])
+        if v.size == 0:
+            continue
+        t0 = pred.time if i == 0 else max(pred.time, timed.time_of_slice(k))
+        frozen = k == K - 1 and timed.scene.moving
+        T = int(timed._lengths[v, a].max())
+        people = _people_rows(pred, t0, dt, T, frozen)
+        f = np.empty((v.size, F + timed._n_extra))
+        f[:, :F] = scorer.score(v, a, people, dt)
+        f[:, F:] = timed._extra[v, a]
+        yield k, v, a, f
+
+
+def _prediction_for(timed: TimedGraph, positions, velocities, time, k1, headings, step):
+    """The prediction the window up to slice ``k1`` needs, from the observed state."""
+    T_max = timed._pad.shape[2]
+    end = max(time, timed.time_of_slice(k1)) + (T_max - 1) * timed._dt
+    return predict_crowd(
+        timed.scene,
+        positions,
+        velocities,
+        time=time,
+        duration=end - time + step,
+        step=step,
+        headings=headings,
+    )
+
+
+def _q_slice(timed: TimedGraph, R_k: np.ndarray, V: np.ndarray, k: int) -> np.ndarray:
+    """``Q`` of slice ``k < K - 1`` from its rewards ``R_k`` (S_nav, A) and the values ``V``
+    (K, S_nav) of the later slices."""
+    kk = np.minimum(timed.n_slices - 1, k + timed.steps)  # (Sn, A)
+    nxt = V[kk[..., None], timed._succ_u]  # (Sn, A, M)
+    Q = R_k + timed.discount * np.sum(timed._succ_p * nxt, axis=-1)
+    return np.where(timed._mask[k], Q, -np.inf)
+
+
+def _evaluate(timed: TimedGraph, pi: np.ndarray, r: np.ndarray, live: np.ndarray) -> np.ndarray:
+    """Value of a deterministic policy of the last slice (a static MDP on the vertices).
+
+    A controller reaches its target or stays (the navigation graph's outcomes), so where
+    the policy's targets form chains into the goal the values follow exactly vertex by
+    vertex from the goal, ``V(v) = (r + g sum_{u != v} p_u V(u)) / (1 - g p_v)``; only a
+    policy whose targets loop needs the dense solve of ``(I - g P_pi) V = r``.
+    """
+    Sn = timed.n_vertices
+    g = timed.discount
+    rows = np.arange(Sn)
+    u = timed._succ_u[rows, pi]  # (Sn, M)
+    p = np.where(live[:, None], timed._succ_p[rows, pi], 0.0)
+    self_p = np.sum(np.where(u == rows[:, None], p, 0.0), axis=1)
+    other = (u != rows[:, None]) & (p > 0)
+    V = np.zeros(Sn)
+    done = ~live
+    pending = int(live.sum())
+    while pending:
+        ready = ~done & np.all(~other | done[u], axis=1)
+        if not ready.any():
+            break
+        idx = np.flatnonzero(ready)
+        oth = np.sum(np.where(other[idx], p[idx] * V[u[idx]], 0.0), axis=1)
+        V[idx] = (r[idx] + g * oth) / (1.0 - g * self_p[idx])
+        done[idx] = True
+        pending -= idx.size
+    if pending:  # the policy loops: dense solve
+        M = np.eye(Sn)
+        keep = p > 0
+        np.add.at(M, (np.broadcast_to(rows[:, None], u.shape)[keep], u[keep]), -g * p[keep])
+        V = np.linalg.solve(M, np.where(live, r, 0.0))
+    return V
+
+
+def _solve_last(timed: TimedGraph, R_last: np.ndarray, V0: np.ndarray | None) -> np.ndarray:
+    """Values of the frozen last slice (a static MDP on the vertices): policy iteration,
+    warm-started from the greedy policy of ``V0``."""
+    Sn = timed.n_vertices
+    mask = timed._mask[-1]
+    live = mask.any(axis=1)
+    g = timed.discount
+    u, p = timed._succ_u, timed._succ_p
+    V = np.zeros(Sn) if V0 is None else V0.copy()
+    rows = np.arange(Sn)
+    pi = None
+    for _ in range(500):
+        Q = np.where(mask, R_last + g * np.sum(p * V[u], axis=-1), -np.inf)
+        new = np.argmax(Q, axis=1)
+        if pi is not None:  # keep the old action where it ties (no cycling on round-off)
+            keep = Q[rows, pi] >= Q[rows, new] - 1e-12 * (1 + np.abs(Q[rows, new]))
+            new = np.where(keep, pi, new)
+            if np.array_equal(new, pi):
+                break
+        pi = new
+        V = _evaluate(timed, pi, np.where(live, R_last[rows, pi], 0.0), live)
+    return np.where(live, V, 0.0)
+
+
+def _values(timed: TimedGraph, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(Q, V)`` of all slices by backward induction, rewards ``R`` (K, S_nav, A)."""
+    K, Sn, A = timed.n_slices, timed.n_vertices, timed.n_actions
+    V = np.zeros((K, Sn))
+    Q = np.zeros((K, Sn, A))
+    V[-1] = _solve_last(timed, R[-1], None)
+    Q[-1] = np.where(
+        timed._mask[-1],
+        R[-1] + timed.discount * np.sum(timed._succ_p * V[-1][timed._succ_u], axis=-1),
+        -np.inf,
+    )
+    for k in range(K - 2, -1, -1):
+        Q[k] = _q_slice(timed, R[k], V, k)
+        V[k] = np.where(timed._mask[k].any(axis=1), Q[k].max(axis=1), 0.0)
+    goal = timed.nav.goal_vertex
+    Q[:, goal] = 0.0
+    V[:, goal] = 0.0
+    return Q.reshape(K * Sn, A), V
+
+
+class Replanner:
+    """Replan from an observed crowd at each decision of a closed-loop run, fast.
+
+    For one reward ``w`` it solves the timed graph once on its build-time features
+    (the values of the slices after any window); :meth:`q` then re-scores the window's
+    controllers reachable from the robot's state against a prediction from the observed
+    crowd and solves the window by backward induction.
+
+    Parameters
+    ----------
+    timed : TimedGraph
+    w : array_like, shape (K,)
+        Reward weights.
+    window : float, default 6.0
+        Seconds re-scored ahead of the decision.
+    step : float, optional
+        The crowd prediction's step (s); 0.2 by default.
+
+    Attributes
+    ----------
+    timings : dict
+        Seconds spent in the last :meth:`q`: ``"predict"``, ``"score"``, ``"solve"`` and
+        ``"total"``; ``"n_pairs"``, the controllers re-scored.
+    """
+
+    def __init__(self, timed: TimedGraph, w, *, window: float = DEFAULT_WINDOW, step=None):
+        if not isinstance(timed, TimedGraph):
+            raise ParameterError(f"`timed` must be a TimedGraph, got {type(timed).__name__}")
+        self.timed = timed
+        self.w = check_weights("w", w, timed.feature_names)
+        self.window = check_real("window", window, lower=0.0)
+        self.step = (
+            DEFAULT_STEP if step is None else check_real("step", step, lower=0.0, strict=True)
+        )
+        K, Sn, A = timed.n_slices, timed.n_vertices, timed.n_actions
+        self._R = (timed._features @ self.w).reshape(K, Sn, A)
+        self._Q, self._V = _values(timed, self._R)
+        self.timings: dict[str, float] = {}
+
+    @property
+    def base_q(self) -> np.ndarray:
+        """``Q*`` on the build-time features, shape ``(S, A)`` (a copy)."""
+        return self._Q.copy()
+
+    def q(self, vertex: int, time: float, positions, velocities, *, headings=None) -> np.ndarray:
+        """``Q*`` of the robot's timed state ``(vertex, time)`` after re-scoring the window.
+
+        Parameters
+        ----------
+        vertex : int
+            The robot's vertex.
+        time : float
+            Absolute time (s) of the decision and of the observation.
+        positions, velocities : array_like, shape (P, 2)
+            The people now.
+        headings : array_like, shape (P,), optional
+
+        Returns
+        -------
+        ndarray, shape (A,)
+            ``-inf`` for unavailable actions (all 0 at the goal).
+        """
+        import time as _time
+
+        tic = _time.perf_counter()
+        timed = self.timed
+        s = timed.state(vertex, time)
+        k0, k1 = _window(timed, time, self.window)
+        v0 = s % timed.n_vertices
+        if v0 == timed.nav.goal_vertex:
+            return np.zeros(timed.n_actions)
+        pred = _prediction_for(timed, positions, velocities, time, k1, headings, self.step)
+        t1 = _time.perf_counter()
+        reach = _reachable(timed, k0, k1, v0)
+        R = self._R[k0 : k1 + 1].copy()
+        n_pairs = 0
+        for k, v, a, f in _rescore_pairs(timed, pred, k0, k1, reach):
+            R[k - k0, v, a] = f @ self.w
+            n_pairs += v.size
+        t2 = _time.perf_counter()
+        K = timed.n_slices
+        V = self._V.copy()
+        if k1 == K - 1:
+            V[-1] = _solve_last(timed, R[-1], self._V[-1])
+            V[-1, timed.nav.goal_vertex] = 0.0
+        top = min(k1, K - 2)
+        Qk = None
+        for k in range(top, k0 - 1, -1):
+            Qk = _q_slice(timed, R[k - k0], V, k)
+            V[k] = np.where(timed._mask[k].any(axis=1), Qk.max(axis=1), 0.0)
+            V[k, timed.nav.goal_vertex] = 0.0
+        if k0 == K - 1:
+            Qk = np.where(
+                timed._mask[-1],
+                R[-1] + timed.discount * np.sum(timed._succ_p * V[-1][timed._succ_u], axis=-1),
+                -np.inf,
+            )
+        t3 = _time.perf_counter()
+        self.timings = {
+            "predict": t1 - tic,
+            "score": t2 - t1,
+            "solve": t3 - t2,
+            "total": t3 - tic,
+            "n_pairs": float(n_pairs),
+        }
+        return Qk[v0].copy()

@@ -9,7 +9,13 @@ from pm_birl.errors import ParameterError, WorldError
 from pm_birl.planning import optimal_policy, optimal_q, policy_iteration
 from pm_birl.worlds.graph import ControllerGraph
 from pm_birl.worlds.navigation import People, Scene, SocialForceModel, build_navigation_graph
-from pm_birl.worlds.navigation.timed import TimedGraph, build_timed_graph, fastest_time
+from pm_birl.worlds.navigation.timed import (
+    Replanner,
+    TimedGraph,
+    build_timed_graph,
+    fastest_time,
+    predict_crowd,
+)
 
 W = np.array([-3.0, -0.1, -0.1])  # social, goal_deviation, time
 
@@ -189,3 +195,125 @@ def test_bad_input(walker):
         timed.vertex_of(timed.n_states)
     with pytest.raises(WorldError, match="not available"):
         timed.trajectory(nav.goal_vertex, 0)
+
+
+# --- re-scoring from an observed crowd ------------------------------------------------
+def _crowd_reference(scene, step, n_steps):
+    from pm_birl.worlds.navigation.crowd import crowd_trajectory, exempt_pairs
+
+    desired = np.array(scene.people.desired_velocities)
+    for fl in scene.flows:
+        desired[fl.members] = fl.speed * fl.direction
+    return crowd_trajectory(
+        scene.people.positions, scene.people.velocities, desired,
+        model=scene.crowd, obstacles=scene.obstacles,
+        exempt=exempt_pairs(len(scene.people), scene.relations), step=step, n_steps=n_steps,
+        flow_members=[fl.members for fl in scene.flows],
+        flow_regions=np.array([fl.region.bounds for fl in scene.flows]).reshape(-1, 4),
+        flow_directions=np.array([fl.direction for fl in scene.flows]).reshape(-1, 2),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("which", ["airport", "corridor"])
+def test_predict_crowd_is_the_scenes_crowd_model(which):
+    from pm_birl.worlds.navigation import presets
+    from pm_birl.worlds.navigation.crowd import headings_of
+
+    scene = presets.airport(rng=3) if which == "airport" else presets.corridor(rng=1)
+    p = scene.people
+    pred = predict_crowd(scene, p.positions, p.velocities, time=2.0, duration=6.0, step=0.05)
+    pos, vel = _crowd_reference(scene, 0.05, 120)
+    assert pred.positions.shape == (121, len(p), 2) and pred.duration == pytest.approx(6.0)
+    np.testing.assert_allclose(pred.positions, pos, atol=1e-9)
+    np.testing.assert_allclose(pred.velocities, vel, atol=1e-9)
+    np.testing.assert_allclose(pred.headings, headings_of(vel, p.headings), atol=1e-9)
+    np.testing.assert_allclose(pred.speeds, np.hypot(vel[..., 0], vel[..., 1]))
+    assert pred.time == 2.0 and pred.step == 0.05
+
+
+def test_predict_crowd_of_a_static_scene_stays():
+    scene = _walker_scene(moving=False)
+    p = scene.people
+    pred = predict_crowd(scene, p.positions + 1.0, p.velocities, time=0.0, duration=1.0)
+    np.testing.assert_array_equal(pred.positions, np.broadcast_to(p.positions + 1.0, (6, 1, 2)))
+
+
+def test_rescored_from_the_initial_crowd_reproduces_the_build(walker):
+    nav, timed = walker
+    p = timed.scene.people
+    f = timed.rescored(p.positions, p.velocities, time=0.0, window=10.0, step=0.05)
+    np.testing.assert_allclose(f, timed.features, atol=1e-9)
+
+
+def test_rescored_changes_the_window_only(walker):
+    nav, timed = walker
+    S = nav.n_states
+    p = timed.scene.people
+    # the walker is observed 3 m further on at t = 2.5 s: it has crossed already
+    pos = p.positions + [0.0, 3.0]
+    f = timed.rescored(pos, p.velocities, time=2.5, window=4.0)
+    base = timed.features
+    changed = np.abs(f - base).max(axis=(1, 2)).reshape(timed.n_slices, S).max(axis=1) > 1e-9
+    assert changed[2:7].all() and not changed[:2].any() and not changed[7:].any()
+    # only the reachable ones, and those as in the full re-scoring
+    s0 = timed.state(nav.start_vertex, 2.5)
+    g = timed.rescored(pos, p.velocities, time=2.5, window=4.0, from_state=s0)
+    diff = np.abs(g - base).max(axis=2) > 1e-12
+    assert 0 < diff.sum() < (np.abs(f - base).max(axis=2) > 1e-12).sum()
+    np.testing.assert_allclose(g[diff], f[diff])
+    # the robot's own Q: the same from either
+    np.testing.assert_allclose(
+        timed.q_values(W, features=g)[s0], timed.q_values(W, features=f)[s0], rtol=1e-12
+    )
+
+
+def test_q_values_are_the_planners(walker):
+    nav, timed = walker
+    np.testing.assert_allclose(timed.q_values(W), optimal_q(timed, W), atol=1e-9)
+    p = timed.scene.people
+    f = timed.rescored(p.positions - [0.0, 2.0], p.velocities, time=1.0)
+    np.testing.assert_allclose(
+        timed.q_values(W, features=f), optimal_q(timed.with_features(f), W), atol=1e-9
+    )
+
+
+@pytest.mark.parametrize("t_now", [0.0, 3.7, 33.5, 80.0])
+def test_replanner_gives_the_rescored_q_of_the_robots_state(walker, t_now):
+    nav, timed = walker
+    rp = Replanner(timed, W, window=5.0)
+    np.testing.assert_allclose(rp.base_q, timed.q_values(W))
+    p = timed.scene.at_time(min(t_now, 20.0)).people
+    v = int(nav.targets[nav.start_vertex, 0])
+    q = rp.q(v, t_now, p.positions, p.velocities, headings=p.headings)
+    s = timed.state(v, t_now)
+    f = timed.rescored(p.positions, p.velocities, time=t_now, window=5.0, headings=p.headings)
+    np.testing.assert_allclose(q, timed.q_values(W, features=f)[s], rtol=1e-10)
+    assert set(rp.timings) == {"predict", "score", "solve", "total", "n_pairs"}
+    assert rp.timings["n_pairs"] > 0
+    # at the goal there is nothing to choose
+    assert (rp.q(nav.goal_vertex, t_now, p.positions, p.velocities) == 0).all()
+
+
+def test_rescoring_bad_input(walker):
+    nav, timed = walker
+    p = timed.scene.people
+    with pytest.raises(WorldError, match="positions"):
+        timed.rescored(np.zeros((2, 2)), p.velocities, time=0.0)
+    with pytest.raises(WorldError, match="velocities"):
+        timed.rescored(p.positions, np.zeros(2), time=0.0)
+    with pytest.raises(ParameterError, match="window"):
+        timed.rescored(p.positions, p.velocities, time=0.0, window=-1.0)
+    with pytest.raises(WorldError, match="from_state"):
+        timed.rescored(p.positions, p.velocities, time=0.0, from_state=timed.n_vertices)
+    with pytest.raises(ParameterError, match="step"):
+        timed.rescored(p.positions, p.velocities, time=0.0, step=0.0)
+    with pytest.raises(WorldError, match="before"):
+        timed.rescored(p.positions, p.velocities, time=-1.0)
+    with pytest.raises(ParameterError, match="TimedGraph"):
+        Replanner(nav, W)
+    with pytest.raises(ParameterError, match="w"):
+        Replanner(timed, W[:2])
+    with pytest.raises(WorldError, match="headings"):
+        predict_crowd(timed.scene, p.positions, p.velocities, time=0, duration=1, headings=[1, 2])
+    with pytest.raises(WorldError, match="duration"):
+        predict_crowd(timed.scene, p.positions, p.velocities, time=0, duration=-1)

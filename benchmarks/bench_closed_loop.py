@@ -1,0 +1,183 @@
+"""Benchmarks of the timed graph and closed-loop replanning in a moving airport.
+
+Run from the repository root::
+
+    python benchmarks/bench_closed_loop.py              # replanning (a minute or two)
+    python benchmarks/bench_closed_loop.py --fidelity   # slice width: states vs fidelity
+    python benchmarks/bench_closed_loop.py --runs 10    # also closed-loop runs
+
+The scene is ``presets.airport(rng=seed, n_groups=4, n_flow=14, n_singles=8)``: 30 moving
+people (4 standing pairs, a flow of 14, 8 strollers), with its 150-vertex controller
+graph (``build_navigation_graph(scene, rng=seed, n_initial=80)``).
+
+**Replanning.** The target of issue 14 is >= 10 Hz (<= 100 ms per replan) on a
+150-vertex graph with 30 moving people. Each replan is what a closed-loop decision costs
+(:meth:`pm_birl.worlds.navigation.timed.Replanner.q`): predict the crowd from its observed
+state, re-score the controllers the robot can reach within the window, solve the window
+by backward induction. The observed states are the scene's own crowd at the decision
+times of the polite policy's path and of random vertices at random times; each window is
+timed on them after a warm-up, reporting the median and 90th percentile of the total and
+of its parts, the controllers re-scored, and the Hz of the median.
+
+**Fidelity** (``--fidelity``): for slice widths 0.5, 1 and 2 s, the timed graph's states
+and build time, and along the timed optimal path of each behaviour the largest lag
+between the slice time at which a controller is scored and the time the robot really
+starts it, and the relative difference of the path's people features (relation, social,
+density, flow heading) between the two, for durations rounded to the nearest slice (the
+timed graph) and rounded up.
+
+Times are wall-clock seconds on this machine, which is shared (2 cores): the load
+average is printed with every table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import platform
+import time
+
+import numpy as np
+
+from pm_birl.experiments.behaviours import behaviour_weights
+from pm_birl.planning import optimal_q
+from pm_birl.worlds.navigation.builder import build_navigation_graph
+from pm_birl.worlds.navigation.presets import airport
+from pm_birl.worlds.navigation.timed import Replanner, build_timed_graph
+
+BEHAVIOURS = ("polite", "sociable", "rude", "merge", "no_merge")
+
+
+def _load() -> str:
+    return "load {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
+
+
+def _scene(seed: int):
+    return airport(rng=seed, n_groups=4, n_flow=14, n_singles=8)
+
+
+def _graph(seed: int):
+    scene = _scene(seed)
+    t0 = time.perf_counter()
+    nav = build_navigation_graph(scene, rng=seed, n_initial=80, progressbar=False)
+    return scene, nav, time.perf_counter() - t0
+
+
+def _decisions(timed, w, rng, n_random: int):
+    """(vertex, time) of the optimal path's decisions and of random vertex-time pairs."""
+    Q = timed.q_values(w)
+    s, out = timed.start_state, []
+    while not timed.mdp.terminal[s] and len(out) < 60:
+        a = int(np.argmax(Q[s]))
+        out.append((timed.vertex_of(s), timed.time_of(s) + rng.uniform(0, timed.slice)))
+        s = timed.successor(s, a)
+    live = np.flatnonzero(~timed.nav.mdp.terminal)
+    for _ in range(n_random):
+        out.append((int(rng.choice(live)), float(rng.uniform(0, 0.8 * timed.horizon))))
+    return out
+
+
+def bench_replan(seed: int, windows, n_random: int) -> None:
+    scene, nav, t_nav = _graph(seed)
+    t0 = time.perf_counter()
+    timed = build_timed_graph(nav)
+    t_timed = time.perf_counter() - t0
+    print(f"\nairport seed {seed}: {len(scene.people)} people, {nav} built in {t_nav:.1f} s")
+    print(f"{timed} built in {t_timed:.1f} s ({_load()})")
+    w = behaviour_weights("polite", nav.feature_names)
+    t0 = time.perf_counter()
+    optimal_q(timed, w)
+    t_opt = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    timed.q_values(w)
+    t_bi = time.perf_counter() - t0
+    print(
+        f"whole graph Q*: optimal_q {t_opt * 1e3:.0f} ms, backward induction {t_bi * 1e3:.0f} ms"
+    )
+    rng = np.random.default_rng(seed)
+    decisions = _decisions(timed, w, rng, n_random)
+    states = {t: scene.at_time(t).people for _, t in decisions}
+    print(
+        f"{'window':>7} {'total ms':>9} {'p90':>6} {'predict':>8} {'score':>6} {'solve':>6} "
+        f"{'pairs':>6} {'Hz':>6}  load"
+    )
+    for window in windows:
+        rp = Replanner(timed, w, window=window)
+        v, t = decisions[0]
+        rp.q(v, t, states[t].positions, states[t].velocities)  # warm-up
+        rows = []
+        for v, t in decisions:
+            p = states[t]
+            rp.q(v, t, p.positions, p.velocities, headings=p.headings)
+            rows.append(rp.timings)
+        tot = np.array([r["total"] for r in rows]) * 1e3
+        med = {k: np.median([r[k] for r in rows]) for k in ("predict", "score", "solve")}
+        pairs = np.median([r["n_pairs"] for r in rows])
+        print(
+            f"{window:>6.0f}s {np.median(tot):>9.1f} {np.percentile(tot, 90):>6.1f} "
+            f"{med['predict'] * 1e3:>8.1f} {med['score'] * 1e3:>6.1f} {med['solve'] * 1e3:>6.1f} "
+            f"{pairs:>6.0f} {1e3 / np.median(tot):>6.1f}  {_load()}"
+        )
+
+
+def bench_fidelity(seed: int) -> None:
+    scene, nav, _ = _graph(seed)
+    names = nav.feature_names
+    people = [names.index(n) for n in ("relation", "social", "density", "flow_heading")]
+    print(f"\nfidelity, airport seed {seed}, {nav} ({_load()})")
+    print(f"{'slice':>6} {'states':>7} {'build s':>8} {'behaviour':>10} {'T s':>6} {'waits':>6} "
+          f"{'err round':>10} {'err ceil':>9} {'lag round':>10} {'lag ceil':>9}")  # fmt: skip
+    for width in (0.5, 1.0, 2.0):
+        t0 = time.perf_counter()
+        timed = build_timed_graph(nav, slice=width)
+        build = time.perf_counter() - t0
+        for beh in BEHAVIOURS:
+            Q = timed.q_values(behaviour_weights(beh, names))
+            s, pairs = timed.start_state, []
+            while not timed.mdp.terminal[s] and len(pairs) < 200:
+                a = int(np.argmax(Q[s]))
+                pairs.append((timed.vertex_of(s), a))
+                s = timed.successor(s, a)
+            res = {}
+            for mode, rnd in (("round", np.rint), ("ceil", np.ceil)):
+                t_true = tau = lag = 0.0
+                true = graph = 0.0
+                for v, a in pairs:
+                    tr = timed.trajectory(v, a)
+                    d = width if a == timed.wait_action else (tr.shape[0] - 1) * nav.dt
+                    n = 1 if a == timed.wait_action else max(1, rnd(d / width - 1e-9))
+                    true = true + scene.path_features(tr, nav.dt, t0=t_true)
+                    graph = graph + scene.path_features(tr, nav.dt, t0=min(tau, timed.horizon))
+                    t_true += d
+                    tau += n * width
+                    lag = max(lag, abs(tau - t_true))
+                err = np.abs(true[people] - graph[people]).sum() / max(
+                    1e-9, np.abs(true[people]).sum()
+                )
+                res[mode] = (err, lag, t_true)
+            waits = sum(a == timed.wait_action for _, a in pairs)
+            print(
+                f"{width:>6.1f} {timed.n_states:>7} {build:>8.1f} {beh:>10} "
+                f"{res['round'][2]:>6.1f} {waits:>6} {100 * res['round'][0]:>9.1f}% "
+                f"{100 * res['ceil'][0]:>8.1f}% {res['round'][1]:>10.1f} {res['ceil'][1]:>9.1f}"
+            )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--windows", type=float, nargs="+", default=[4.0, 6.0, 8.0])
+    parser.add_argument("--random", type=int, default=30, help="random decisions per window")
+    parser.add_argument("--fidelity", action="store_true", help="the slice-width table")
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    print(f"{platform.platform()}, {os.cpu_count()} CPUs, {_load()}")
+    if args.fidelity:
+        bench_fidelity(args.seed)
+        return
+    bench_replan(args.seed, args.windows, args.random)
+
+
+if __name__ == "__main__":
+    main()
