@@ -29,10 +29,23 @@ import numpy as np
 from pm_birl._validation import check_int, check_real
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.worlds.navigation.crowd import SocialForceModel
-from pm_birl.worlds.navigation.features import FEATURE_NAMES, check_feature_names
+from pm_birl.worlds.navigation.features import (
+    ALL_FEATURE_NAMES,
+    FEATURE_NAMES,
+    check_feature_names,
+)
 from pm_birl.worlds.navigation.scene import Circle, Flow, People, Rectangle, Scene, _as_rng
 
-__all__ = ["REFERENCE_COSTS", "reference_weights", "lobby", "corridor", "airport", "street"]
+__all__ = [
+    "REFERENCE_COSTS",
+    "reference_weights",
+    "lobby",
+    "corridor",
+    "airport",
+    "street",
+    "busy_airport",
+    "airport_counts",
+]
 
 #: The paper's learned cost weights per behaviour, by feature (positive = cost).
 REFERENCE_COSTS: dict[str, dict[str, float]] = {
@@ -423,3 +436,271 @@ def street(
     head = [0.0] * n_walkers + list(gen.uniform(-math.pi, math.pi, size=n_standing))
     speeds = [float(walker_speed)] * n_walkers + [0.0] * n_standing
     return _scene(area, start, goal, (pos, head, speeds), names=_STREET, moving=moving)
+
+
+#: The busy airport's start pose and goal: the goal lies in the flow lane.
+_BUSY_START = (0.8, 2.5, 0.0)
+_BUSY_GOAL = (9.2, 7.25)
+#: The busy airport's flow lane (x_min, y_min, x_max, y_max), walking in +x.
+_BUSY_LANE = (0.0, 6.0, 10.0, 8.5)
+#: Walkers toward the goal: their column's offset (m) to the right of the straight line
+#: from the start to the goal, the first walker's distance along it and the spacing (m).
+_WALKER_OFFSET, _WALKER_FIRST, _WALKER_GAP = 2.0, 1.5, 1.8
+#: Most walkers toward the goal (the column must end short of the goal).
+MAX_AIRPORT_WALKERS = 4
+
+
+def _group_sizes(n_groups: int) -> list[int]:
+    """Pairs and threes alternately: 2, 3, 2, 3, ..."""
+    return [2 + g % 2 for g in range(n_groups)]
+
+
+def airport_counts(n_people: int) -> dict[str, int]:
+    """How :func:`busy_airport` splits ``n_people`` among groups, flow, walkers and singles.
+
+    About a third of the people are in groups (pairs and threes, alternately), a third in
+    the flow, ``min(4, n_people // 7)`` walk toward the goal, and the rest are single
+    people: 30 people are 4 groups (10 people), 10 in the flow, 4 walkers and 6 singles.
+
+    Parameters
+    ----------
+    n_people : int
+        >= 2 (the crossing pair).
+
+    Returns
+    -------
+    dict
+        ``n_groups``, ``n_singles``, ``n_flow``, ``n_walkers``, summing (with the group
+        sizes) to ``n_people``.
+
+    Raises
+    ------
+    WorldError
+        For ``n_people`` that is not an integer >= 2.
+    """
+    n = check_int("n_people", n_people, lower=2, error=WorldError)
+    n_walkers = min(MAX_AIRPORT_WALKERS, n // 7)
+    n_groups = 0
+    while sum(_group_sizes(n_groups + 1)) <= max(2, n // 3):
+        n_groups += 1
+    n_flow = n // 3
+    n_singles = n - sum(_group_sizes(n_groups)) - n_flow - n_walkers
+    return {"n_groups": n_groups, "n_singles": n_singles, "n_flow": n_flow, "n_walkers": n_walkers}
+
+
+def _group_at(centre, size, rng, *, walking: bool):
+    """Positions and headings of a group of ``size`` (2 or 3) around ``centre``.
+
+    Standing: a pair 0.9-1.3 m apart facing each other, a three on a circle of radius
+    0.6-0.75 m facing its centre. Walking: side by side across a common heading, 0.8-1.1 m
+    apart.
+    """
+    if walking:
+        head = math.pi + rng.uniform(-0.5, 0.5)  # arriving passengers walk toward -x
+        gap = rng.uniform(0.8, 1.1)
+        side = np.array([-math.sin(head), math.cos(head)])
+        offs = (np.arange(size) - (size - 1) / 2) * gap
+        return [centre + o * side for o in offs], [head] * size
+    ang = rng.uniform(-math.pi, math.pi)
+    if size == 2:
+        gap = rng.uniform(0.9, 1.3)
+        off = 0.5 * gap * np.array([math.cos(ang), math.sin(ang)])
+        return [centre - off, centre + off], [ang, ang + math.pi]
+    radius = rng.uniform(0.6, 0.75)
+    angles = ang + 2 * math.pi * np.arange(size) / size
+    pos = [centre + radius * np.array([math.cos(a), math.sin(a)]) for a in angles]
+    return pos, [a + math.pi for a in angles]
+
+
+def busy_airport(
+    *,
+    rng: np.random.Generator | int,
+    n_groups: int | None = None,
+    n_singles: int | None = None,
+    n_flow: int | None = None,
+    n_walkers: int | None = None,
+    n_people: int | None = None,
+    walking_groups: int = 1,
+    crossing_group: bool = True,
+    flow_speed: float = 0.9,
+    walker_speed: float = 0.4,
+    moving: bool = True,
+) -> Scene:
+    """A 10 m x 10 m busy airport hall: groups, single people, a flow and walkers to the gate.
+
+    The robot starts at ``(0.8, 2.5)`` facing +x; the goal, ``(9.2, 7.25)``, is in a flow
+    lane ``[0, 10] x [6, 8.5]`` whose ``n_flow`` members walk in +x at ``flow_speed``
+    (joining the stream early and walking with it is *merging*). Below the lane:
+
+    * ``n_groups`` related groups, pairs and threes alternately (every two members of a
+      group are related). Group 0 (``crossing_group``) is a pair standing across the
+      straight line from the start to the goal, 45% of the way along it, 1.2 m apart and
+      facing each other, so that going straight means cutting through it. The others
+      stand (a pair 0.9-1.3 m apart facing each other, a three on a circle facing its
+      centre) with centres uniform in ``[1.5, 8.5] x [0.8, 5.2]``, except the last
+      ``walking_groups``, which walk side by side toward -x (heading ``pi`` +- 0.5 rad)
+      at 0.5 m/s.
+    * ``n_walkers`` (at most 4) people walking toward the goal at ``walker_speed``, in a
+      column 2 m to the right of the straight line (walker ``j`` at ``1.5 + 1.8 j`` m
+      along it, +- 0.15 m), heading along it (within 45 degrees of the direction to the
+      goal, so their wakes count for the ``slipstream`` feature): following in their
+      wakes is *slipstreaming*, a detour from the straight line. The column passes the
+      crossing group 1.4 m away, so that its push leaves the group standing.
+    * ``n_singles`` single people standing or strolling (speed uniform in ``[0, 0.8]``
+      m/s, random heading) anywhere in ``[0, 10] x [0, 5.5]``.
+
+    People other than flow members keep 1 m from the start and the goal; nobody is
+    within 1 m of the start. There are no obstacles. ``n_people`` sets every count at
+    once (:func:`airport_counts`): ``n_people=30`` is the replanning benchmark's scene.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator or int
+    n_groups, n_singles, n_flow, n_walkers : int, optional
+        Defaults 3, 3, 8, 3 (21 people: the groups are a pair, a three and a pair).
+    n_people : int, optional
+        The total number of people, split by :func:`airport_counts`; then none of the
+        four counts may be given.
+    walking_groups : int, default 1
+        How many of the groups (the last ones, never the crossing group) walk.
+    crossing_group : bool, default True
+    flow_speed : float, default 0.9
+        m/s, >= 0.
+    walker_speed : float, default 0.4
+        m/s, > 0 (people walking slowly with luggage); below the speed at which a robot
+        on a controller graph crosses the hall (0.45-0.5 m/s on average, under its top
+        speed 0.8 m/s), so that it can catch up and keep up in a wake (at 0.5 m/s the
+        timed optimal slipstream path of 2 seeds in 5 met no wake).
+    moving : bool, default True
+        Move the people with the default :class:`SocialForceModel`.
+
+    Returns
+    -------
+    Scene
+        All of ``ALL_FEATURE_NAMES`` (``slipstream`` included). People are ordered:
+        groups (group 0 first), flow members, walkers, singles; the scene's relations
+        join the members of each group and its one flow lists the flow members.
+
+    Raises
+    ------
+    WorldError
+        For a count that is not an integer >= 0 (``n_walkers`` at most 4), ``n_people``
+        given with a count, more walking groups than groups that can walk, a bad speed or
+        flag, or people that do not fit (ask for fewer).
+    """
+    gen = _as_rng(rng)
+    counts = {"n_groups": n_groups, "n_singles": n_singles, "n_flow": n_flow}
+    counts["n_walkers"] = n_walkers
+    if n_people is not None:
+        given = [k for k, v in counts.items() if v is not None]
+        if given:
+            raise WorldError(
+                f"`n_people` = {n_people!r} sets every count, so {given} must not be given too"
+            )
+        counts = airport_counts(n_people)
+    defaults = {"n_groups": 3, "n_singles": 3, "n_flow": 8, "n_walkers": 3}
+    counts = {
+        k: check_int(k, defaults[k] if v is None else v, lower=0, error=WorldError)
+        for k, v in counts.items()
+    }
+    if counts["n_walkers"] > MAX_AIRPORT_WALKERS:
+        raise WorldError(
+            f"`n_walkers` must be at most {MAX_AIRPORT_WALKERS} (the column ends short of the "
+            f"goal), got {counts['n_walkers']}"
+        )
+    for name, flag in (("moving", moving), ("crossing_group", crossing_group)):
+        if not isinstance(flag, bool):
+            raise WorldError(f"`{name}` must be True or False, got {flag!r}")
+    walking_groups = check_int("walking_groups", walking_groups, lower=0, error=WorldError)
+    can_walk = counts["n_groups"] - int(crossing_group and counts["n_groups"] > 0)
+    if walking_groups > can_walk:
+        raise WorldError(
+            f"`walking_groups` = {walking_groups} exceeds the {can_walk} groups that can walk "
+            f"(n_groups = {counts['n_groups']}, the crossing group stands)"
+        )
+    flow_speed = check_real("flow_speed", flow_speed, lower=0, error=WorldError)
+    walker_speed = check_real("walker_speed", walker_speed, lower=0, strict=True, error=WorldError)
+    area = (10.0, 10.0)
+    start = np.array(_BUSY_START)
+    goal = np.array(_BUSY_GOAL)
+    line = goal - start[:2]
+    length = float(np.hypot(*line))
+    u = line / length
+    right = np.array([u[1], -u[0]])
+    free = _free_fn(area, (), 0.35)
+    ok = _clear_of(free, [start[:2], goal])
+    below = (0.0, 0.0, 10.0, 5.5)
+    placed: list[np.ndarray] = []
+    pos: list[np.ndarray] = []
+    head: list[float] = []
+    speeds: list[float] = []
+    relations: list[list[int]] = []
+    # walkers toward the goal: placed first (fixed column), listed after the flow
+    walkers = [
+        start[:2]
+        + (_WALKER_FIRST + _WALKER_GAP * j) * u
+        + _WALKER_OFFSET * right
+        + gen.uniform(-0.15, 0.15, size=2)
+        for j in range(counts["n_walkers"])
+    ]
+    placed.extend(walkers)
+    sizes = _group_sizes(counts["n_groups"])
+    n_walking_from = counts["n_groups"] - walking_groups
+    for g, size in enumerate(sizes):
+        walking = g >= n_walking_from
+        if g == 0 and crossing_group:
+            centre = start[:2] + 0.45 * length * u
+            members = [centre - 0.6 * right, centre + 0.6 * right]
+            heads = [math.atan2(right[1], right[0]), math.atan2(-right[1], -right[0])]
+        else:
+            for _ in range(5000):
+                centre = gen.uniform((1.5, 0.8), (8.5, 5.2))
+                members, heads = _group_at(centre, size, gen, walking=walking)
+                if all(ok(p) for p in members) and all(
+                    np.hypot(*(p - q)) >= 1.0 for p in members for q in placed
+                ):
+                    break
+            else:
+                raise WorldError(
+                    f"could not place group {g} of {counts['n_groups']} (size {size}) in "
+                    "[1.5, 8.5] x [0.8, 5.2], 1 m from everyone placed: ask for fewer people"
+                )
+        base = len(pos)
+        placed.extend(members)
+        pos.extend(members)
+        head.extend(heads)
+        speeds.extend([0.5 if walking else 0.0] * len(members))
+        relations.extend(
+            [base + i, base + k] for i in range(len(members)) for k in range(i + 1, len(members))
+        )
+    keep_start = _clear_of(free, [start[:2]])
+    flow_pos = _place(
+        gen, counts["n_flow"], _BUSY_LANE, ok=keep_start, placed=placed, min_sep=0.8,
+        what="flow member",
+    )  # fmt: skip
+    first_flow = len(pos)
+    placed.extend(flow_pos)
+    pos.extend(flow_pos)
+    head.extend([0.0] * counts["n_flow"])
+    speeds.extend([float(flow_speed)] * counts["n_flow"])
+    pos.extend(walkers)
+    head.extend([math.atan2(u[1], u[0])] * len(walkers))
+    speeds.extend([float(walker_speed)] * len(walkers))
+    singles = _strollers(gen, counts["n_singles"], below, ok=ok, placed=placed)
+    people = (pos + singles[0], head + singles[1], speeds + singles[2])
+    flow = Flow(
+        Rectangle(*_BUSY_LANE),
+        [1.0, 0.0],
+        flow_speed,
+        np.arange(first_flow, first_flow + counts["n_flow"]),
+    )
+    return _scene(
+        area,
+        start,
+        goal,
+        people,
+        names=ALL_FEATURE_NAMES,
+        moving=moving,
+        relations=relations,
+        flows=(flow,),
+    )

@@ -3,12 +3,20 @@
 import numpy as np
 import pytest
 
-from pm_birl.errors import ParameterError
-from pm_birl.worlds.navigation.features import FEATURE_NAMES
-from pm_birl.worlds.navigation.presets import airport, corridor, lobby, reference_weights, street
+from pm_birl.errors import ParameterError, WorldError
+from pm_birl.worlds.navigation.features import ALL_FEATURE_NAMES, FEATURE_NAMES
+from pm_birl.worlds.navigation.presets import (
+    airport,
+    airport_counts,
+    busy_airport,
+    corridor,
+    lobby,
+    reference_weights,
+    street,
+)
 
 
-@pytest.mark.parametrize("make", [lobby, corridor, airport, street])
+@pytest.mark.parametrize("make", [lobby, corridor, airport, street, busy_airport])
 def test_presets_are_seeded_valid_and_ten_by_ten(make):
     a, b, c = make(rng=4), make(rng=np.random.default_rng(4)), make(rng=5)
     assert a.area == (10.0, 10.0)
@@ -108,3 +116,119 @@ def test_street_walkers_lead_toward_the_goal_beside_the_direct_line():
         street(rng=0, n_walkers=4)
     with pytest.raises(ParameterError, match="`walker_speed` must be a finite number > 0"):
         street(rng=0, walker_speed=0.0)
+
+
+def _cuts(a, b, p, q) -> bool:
+    """Whether segment pq crosses segment ab."""
+
+    def cross(u, v):
+        return u[0] * v[1] - u[1] * v[0]
+
+    return (
+        cross(b - a, p - a) * cross(b - a, q - a) < 0
+        and cross(q - p, a - p) * cross(q - p, b - p) < 0
+    )
+
+
+def test_busy_airport_holds_groups_singles_a_flow_and_walkers():
+    s = busy_airport(rng=1)
+    assert s.moving and s.feature_names == ALL_FEATURE_NAMES and s.obstacles == ()
+    assert len(s.people) == 21  # a pair, a three, a pair; 8 in the flow; 3 walkers; 3 singles
+    rel = s.relations.tolist()
+    assert rel == [[0, 1], [2, 3], [2, 4], [3, 4], [5, 6]]
+    (flow,) = s.flows
+    assert flow.region.contains(s.goal[None])[0]
+    np.testing.assert_array_equal(flow.members, np.arange(7, 15))
+    pos, speeds = s.people.positions, s.people.speeds
+    assert flow.region.contains(pos[flow.members]).all()
+    np.testing.assert_array_equal(speeds[flow.members], 0.9)
+    # group 0 stands across the straight line from the start to the goal; the last walks
+    assert _cuts(pos[0], pos[1], s.start[:2], s.goal)
+    np.testing.assert_array_equal(speeds[:5], 0.0)
+    np.testing.assert_array_equal(speeds[5:7], 0.5)
+    # the walkers walk along the line toward the goal at walker_speed, 2 m to its right
+    walkers = pos[15:18]
+    line = (s.goal - s.start[:2]) / np.hypot(*(s.goal - s.start[:2]))
+    np.testing.assert_allclose(s.people.headings[15:18], np.arctan2(line[1], line[0]))
+    to_goal = np.arctan2(*(s.goal - walkers).T[::-1])
+    assert (np.abs(to_goal - s.people.headings[15:18]) < np.radians(45)).all()
+    np.testing.assert_array_equal(speeds[15:18], 0.4)
+    rel = walkers - s.start[:2]
+    side = line[0] * rel[:, 1] - line[1] * rel[:, 0]
+    assert (side < -1.7).all() and (side > -2.3).all()
+    # nobody near the start; only flow members may be near the goal
+    assert np.hypot(*(pos - s.start[:2]).T).min() >= 1.0
+    others = np.setdiff1d(np.arange(len(pos)), flow.members)
+    assert np.hypot(*(pos[others] - s.goal).T).min() >= 1.0
+
+
+def test_busy_airport_separates_merge_and_slipstream_from_the_straight_line():
+    s = busy_airport(rng=0, moving=False)
+    k_flow = s.feature_names.index("flow_heading")
+    k_slip = s.feature_names.index("slipstream")
+    start, goal = s.start[:2], s.goal
+
+    def path(points):  # 0.05 m apart: 0.5 m/s with dt = 0.1 s
+        pts = np.concatenate(
+            [
+                np.linspace(a, b, max(2, int(np.hypot(*(b - a)) / 0.05)), endpoint=False)
+                for a, b in zip(points[:-1], points[1:], strict=True)
+            ]
+            + [points[-1][None]]
+        )
+        d = np.diff(pts, axis=0)
+        theta = np.r_[np.arctan2(d[:, 1], d[:, 0]), np.arctan2(d[-1, 1], d[-1, 0])]
+        return np.column_stack([pts, theta])
+
+    straight = path([start, goal])
+    # merging: rise below the lane, then enter it at a shallow angle (16 degrees, not 30)
+    merged = path([start, np.array([4.0, 5.8]), goal])
+    phi_s, phi_m = s.path_features(straight, 0.1), s.path_features(merged, 0.1)
+    assert phi_m[k_flow] < 0.6 * phi_s[k_flow]
+    # behind the first walker, along the column, less of the time is outside a wake
+    w0 = s.people.positions[15]
+    head = s.people.headings[15]
+    behind = w0 - 1.5 * np.array([np.cos(head), np.sin(head)])
+    follow = path([start, behind, w0 - 0.8 * np.array([np.cos(head), np.sin(head)]), goal])
+    k_time = s.feature_names.index("time")
+    rate = [s.path_features(p, 0.1) for p in (follow, straight)]
+    rate = [phi[k_slip] / phi[k_time] for phi in rate]
+    assert rate[0] < rate[1] - 0.05, rate
+
+
+def test_busy_airport_moves_and_scales_to_thirty_people():
+    s = busy_airport(rng=2)
+    later = s.at_time(5.0)
+    walkers = slice(15, 18)
+    line = (s.goal - s.start[:2]) / np.hypot(*(s.goal - s.start[:2]))
+    along = (later.people.positions[walkers] - s.people.positions[walkers]) @ line
+    # 2 m at 0.4 m/s, give or take the crowd (a walker may be held up behind someone)
+    assert (along > 0.5).all() and (along < 2.2).all() and np.median(along) > 1.5
+    members = s.flows[0].members
+    assert (later.people.positions[members, 1] > 5.5).all()
+    assert airport_counts(30) == {"n_groups": 4, "n_singles": 6, "n_flow": 10, "n_walkers": 4}
+    big = busy_airport(rng=0, n_people=30)
+    assert len(big.people) == 30 and len(big.flows[0].members) == 10
+    assert big.relations.shape == (8, 2)  # pair, three, pair, three
+    few = busy_airport(rng=0, n_groups=0, n_singles=0, n_flow=0, n_walkers=0, walking_groups=0)
+    assert len(few.people) == 0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"n_walkers": 5}, "`n_walkers` must be at most 4"),
+        ({"n_groups": -1}, "`n_groups` must be"),
+        ({"n_people": 30, "n_flow": 3}, r"sets every count, so \['n_flow'\]"),
+        ({"n_people": 1}, "`n_people` must be"),
+        ({"n_groups": 1}, "`walking_groups` = 1 exceeds the 0 groups"),
+        ({"walker_speed": 0.0}, "`walker_speed` must be a finite number > 0"),
+        ({"flow_speed": -1.0}, "`flow_speed` must be"),
+        ({"moving": "yes"}, "`moving` must be True or False"),
+        ({"n_singles": 400}, "could not place"),
+        ({"rng": "zero"}, "`rng` must be"),
+    ],
+)
+def test_busy_airport_bad_arguments_are_world_errors(kwargs, match):
+    with pytest.raises(WorldError, match=match):
+        busy_airport(**({"rng": 0} | kwargs))
