@@ -24,6 +24,14 @@ Behaviours (:data:`BEHAVIOURS`):
     second outside every wake, 0.5 on social disturbance, 0.05 on goal deviation);
     ``direct`` heads straight for the goal (0.5 on goal deviation only, like ``rude``).
 
+The busy airport (:func:`~pm_birl.worlds.navigation.presets.busy_airport`, moving) holds
+groups, single people, a flow and walkers toward the goal at once, so every behaviour is
+defined there on the same eight features (``ALL_FEATURE_NAMES``): :data:`AIRPORT_COSTS`,
+:func:`airport_weights`, :func:`airport_scene`. They are the costs above, except
+``direct``, which is ``slipstream`` without the wake: the same social and goal-deviation
+costs and the slipstream cost's 2 per second paid in a wake too (so that on the airport it
+differs from ``rude``, and from ``slipstream`` only by the wake).
+
 Scenes (:func:`behaviour_scene`) are the presets, **static** (the people are a snapshot,
 so that a controller graph, its features and the metrics below all see the same people).
 The lobby gets one more related pair standing *across* the straight line from the start to
@@ -59,9 +67,11 @@ from pm_birl.experiments.behaviour_metrics import (
     policy_metrics,
 )
 from pm_birl.planning import as_mdp, boltzmann_policy, optimal_q
+from pm_birl.worlds.navigation.features import ALL_FEATURE_NAMES
 from pm_birl.worlds.navigation.presets import (
     REFERENCE_COSTS,
     airport,
+    busy_airport,
     corridor,
     lobby,
     street,
@@ -87,6 +97,9 @@ __all__ = [
     "policy_metrics",
     "metrics_table",
     "metric_distances",
+    "AIRPORT_COSTS",
+    "airport_weights",
+    "airport_scene",
 ]
 
 #: Our street behaviours' costs by feature (positive = cost; not from the paper).
@@ -111,6 +124,13 @@ LEARNED_IN: dict[str, str] = {
 }
 #: Cost per second on the ``time`` feature added to the paper's weights.
 DEFAULT_TIME_COST = 0.1
+#: The behaviours' costs in the busy airport, by feature (positive = cost), on the eight
+#: features ``ALL_FEATURE_NAMES``; a ``time`` entry is paid on top of the time cost.
+AIRPORT_COSTS: dict[str, dict[str, float]] = {
+    **REFERENCE_COSTS,
+    "slipstream": dict(STREET_COSTS["slipstream"]),
+    "direct": {"social": 0.5, "goal_deviation": 0.05, "time": 2.0},
+}
 
 
 def _check_behaviour(behaviour) -> str:
@@ -327,3 +347,77 @@ def expert_demonstrations(
         start_states=np.array([nav.start_vertex]),
         rng=rng,
     )
+
+
+def airport_weights(
+    behaviour: str,
+    feature_names: Sequence[str] = ALL_FEATURE_NAMES,
+    *,
+    time_cost: float = DEFAULT_TIME_COST,
+) -> np.ndarray:
+    """Generating reward weights of a behaviour in the busy airport.
+
+    Parameters
+    ----------
+    behaviour : str
+        One of the keys of :data:`AIRPORT_COSTS`: ``polite``, ``sociable``, ``rude``,
+        ``merge``, ``no_merge``, ``slipstream``, ``direct``.
+    feature_names : sequence of str, default ``ALL_FEATURE_NAMES``
+        The graph's features (names from ``ALL_FEATURE_NAMES``, with ``time``).
+    time_cost : float, default 0.1
+        Cost per second on ``time``, added to the behaviour's own ``time`` cost (only
+        ``direct`` has one: 2.0).
+
+    Returns
+    -------
+    ndarray, shape (K,)
+        ``-AIRPORT_COSTS[behaviour]`` in the order of ``feature_names``, 0 where
+        unweighed, ``-(time_cost + AIRPORT_COSTS[behaviour].get("time", 0))`` on ``time``.
+
+    Raises
+    ------
+    ParameterError
+        For an unknown behaviour, a bad ``time_cost``, or features that lack ``time`` or
+        one the behaviour weighs.
+    """
+    if not isinstance(behaviour, str) or behaviour not in AIRPORT_COSTS:
+        raise ParameterError(
+            f"`behaviour` must be one of {list(AIRPORT_COSTS)}, got {behaviour!r}"
+        )
+    time_cost = check_real("time_cost", time_cost, lower=0.0)
+    names = tuple(feature_names) if not isinstance(feature_names, str) else feature_names
+    costs = dict(AIRPORT_COSTS[behaviour])
+    own_time = costs.pop("time", 0.0)
+    w = weights_from_costs(behaviour, costs, names)
+    if "time" not in names:
+        raise ParameterError(
+            f"`feature_names` = {names} lacks 'time', on which every airport behaviour pays "
+            "its time cost"
+        )
+    w[names.index("time")] = -(time_cost + own_time)
+    return w
+
+
+def airport_scene(*, rng: np.random.Generator | int, moving: bool = True, **counts) -> Scene:
+    """The busy airport of the behaviour experiments.
+
+    :func:`~pm_birl.worlds.navigation.presets.busy_airport` (defaults: 3 groups, 3
+    singles, 8 in the flow, 3 walkers toward the goal; 21 people). ``moving=False`` gives
+    its static snapshot, on which a :class:`NavigationGraph` and
+    :func:`path_metrics` see the same people (the static check of
+    :data:`AIRPORT_COSTS` in ``docs/behaviours.md``).
+
+    Parameters
+    ----------
+    rng : Generator or int
+    moving : bool, default True
+    **counts
+        Other keywords of :func:`~pm_birl.worlds.navigation.presets.busy_airport`
+        (``n_groups``, ``n_people``, ...).
+
+    Returns
+    -------
+    Scene
+        With all of ``ALL_FEATURE_NAMES``.
+    """
+    return busy_airport(rng=rng, moving=moving, **counts)

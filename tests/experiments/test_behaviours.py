@@ -291,3 +291,66 @@ def test_preset_graphs_are_small_and_reach_the_goal(name):
     m, path = policy_metrics(nav, w)
     assert path is not None
     assert np.hypot(*(path[-1, :2] - sc.goal)) <= sc.goal_radius + 1e-6
+
+
+def test_airport_weights_on_all_eight_features():
+    from pm_birl.experiments.behaviours import AIRPORT_COSTS, airport_weights
+    from pm_birl.worlds.navigation.features import ALL_FEATURE_NAMES
+
+    W = {b: airport_weights(b) for b in AIRPORT_COSTS}
+    assert tuple(W) == ("polite", "sociable", "rude", "merge", "no_merge", "slipstream", "direct")
+    # relation, social, goal_deviation, density, flow_heading, goal_distance, time, slipstream
+    np.testing.assert_allclose(W["polite"], [-2.0, -1.35, -0.002, 0, 0, 0, -0.1, 0])
+    np.testing.assert_allclose(W["merge"], [0, 0, 0, -0.0001, -12.75, -0.0023, -0.1, 0])
+    np.testing.assert_allclose(W["slipstream"], [0, -0.5, -0.05, 0, 0, 0, -0.1, -2.0])
+    np.testing.assert_allclose(W["direct"], [0, -0.5, -0.05, 0, 0, 0, -2.1, 0])
+    names = list(W)
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            assert not np.allclose(W[a], W[b]), (a, b)
+    # direct is slipstream without the wake: they pay the same outside every wake
+    phi = np.random.default_rng(0).uniform(0, 3, size=8)
+    phi[ALL_FEATURE_NAMES.index("slipstream")] = phi[ALL_FEATURE_NAMES.index("time")]
+    assert W["direct"] @ phi == pytest.approx(W["slipstream"] @ phi)
+    # the order of the features is the caller's; the time cost adds to direct's own
+    order = ("time", "slipstream", "social", "relation", "goal_deviation")
+    np.testing.assert_allclose(
+        airport_weights("direct", order, time_cost=0.5), [-2.5, 0, -0.5, 0, -0.05]
+    )
+    with pytest.raises(ParameterError, match="`behaviour` must be one of"):
+        airport_weights("shy")
+    with pytest.raises(ParameterError, match="lacks \\['density', 'flow_heading'"):
+        airport_weights("merge", ("relation", "social", "time"))
+    with pytest.raises(ParameterError, match="lacks 'time'"):
+        airport_weights("rude", ("goal_deviation",))
+    with pytest.raises(ParameterError, match="`time_cost` must be"):
+        airport_weights("rude", time_cost=-0.1)
+
+
+@pytest.fixture(scope="module")
+def airport_nav():
+    from pm_birl.experiments.behaviours import airport_scene
+
+    s_scene, s_graph = np.random.SeedSequence(0).spawn(2)
+    sc = airport_scene(rng=np.random.default_rng(s_scene), moving=False)
+    assert not sc.moving and len(sc.people) == 21
+    return build_navigation_graph(
+        sc, rng=np.random.default_rng(s_graph), n_initial=80, max_vertices=150
+    )
+
+
+def test_airport_behaviours_drive_different_paths(airport_nav):
+    from pm_birl.experiments.behaviours import AIRPORT_COSTS, airport_weights
+
+    names = airport_nav.feature_names
+    m = {b: policy_metrics(airport_nav, airport_weights(b, names))[0] for b in AIRPORT_COSTS}
+    # rude cuts through the crossing group, sociable and polite do not; polite keeps out of
+    # personal spaces most, rude least
+    assert m["rude"]["group_time"] > 1.0
+    assert m["sociable"]["group_time"] == m["polite"]["group_time"] == 0.0
+    assert m["polite"]["intrusion_time"] < m["sociable"]["intrusion_time"]
+    assert m["sociable"]["intrusion_time"] < m["rude"]["intrusion_time"]
+    # merge walks with the flow; slipstream spends seconds in wakes, direct none
+    assert m["merge"]["flow_alignment"] > m["no_merge"]["flow_alignment"] + 0.1
+    assert m["slipstream"]["wake_time"] > m["direct"]["wake_time"] + 2.0
+    assert all(math.isfinite(r["time_to_goal"]) for r in m.values())
