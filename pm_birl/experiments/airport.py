@@ -175,16 +175,21 @@ class AirportExperiment(Config):
         Whether the MAP iterations include the prior's log-Jacobian
         (``fit_trajectory_birl(jacobian=...)``).
     posterior_method : {"nuts"}, default "nuts"
-        How the posterior draws are made on the final generated set.
-    draws, tune, chains : int, default 500, 500, 4
-        NUTS draws and tuning steps per chain, and chains.
+        How the posterior draws are made on the trajectory model of the final generated
+        set (:func:`pm_birl.fit`), a Markov chain that :func:`pm_birl.diagnose` checks.
+        (PolicyWalk, the package's other MCMC, takes the named priors only, not the cost
+        prior.)
+    draws, tune, chains : int or None
+        Draws and tuning steps per chain, and chains; None (default) takes NUTS's
+        defaults (:data:`~pm_birl.fitting.mcmc.NUTS_DEFAULTS`).
     n_expert_runs : int, default 10
         Closed-loop runs of each compared behaviour's reference, >= 1.
     n_policy_runs : int, default 20
         Posterior draws whose policies run closed-loop (one run each), >= 1, at most
         ``draws * chains``.
-    max_time : float, default 30.0
-        Seconds before a closed-loop run times out, > 0.
+    max_time : float or None
+        Seconds before a closed-loop run times out, > 0; None (default): the timed graph's
+        horizon, ``(n_slices - 1) * slice``.
 
     Raises
     ------
@@ -215,12 +220,12 @@ class AirportExperiment(Config):
     n_uniform: integer(1) = 5
     jacobian: Annotated[bool, Strict(), Expect("true or false")] = False
     posterior_method: choice(POSTERIOR_METHODS) = "nuts"
-    draws: integer(1) = 500
-    tune: integer(0) = 500
-    chains: integer(1) = 4
+    draws: optional(integer(1), "the method's default") = None
+    tune: optional(integer(0), "the method's default") = None
+    chains: optional(integer(1), "the method's default") = None
     n_expert_runs: integer(1) = 10
     n_policy_runs: integer(1) = 20
-    max_time: POSITIVE = 30.0
+    max_time: optional(POSITIVE, "the timed graph's horizon") = None
 
     card_tables: ClassVar[dict[str, dict[str, CardKey]]] = CARD_TABLES
     card_required: ClassVar[tuple[tuple[str, str], ...]] = (
@@ -247,11 +252,12 @@ class AirportExperiment(Config):
                 f"AirportExperiment `n_people` = {self.n_people} sets every count of the "
                 f"scene, so {sorted(counts)} must be left out (None)"
             )
-        if self.n_policy_runs > self.draws * self.chains:
+        kw = self.sampler_kwargs()
+        if self.n_policy_runs > kw["draws"] * kw["chains"]:
             raise ParameterError(
                 f"AirportExperiment `n_policy_runs` = {self.n_policy_runs} exceeds the "
-                f"{self.draws * self.chains} posterior draws (draws {self.draws} x chains "
-                f"{self.chains}); expected at most draws * chains"
+                f"{kw['draws'] * kw['chains']} posterior draws (draws {kw['draws']} x chains "
+                f"{kw['chains']}); expected at most draws * chains"
             )
         return self
 
@@ -283,9 +289,14 @@ class AirportExperiment(Config):
         }
 
     def sampler_kwargs(self) -> dict[str, Any]:
-        """Keywords of :func:`pm_birl.fit` for the posterior draws but the seed."""
-        return {"method": self.posterior_method, "draws": self.draws, "tune": self.tune,
-                "chains": self.chains}  # fmt: skip
+        """Keywords of :func:`pm_birl.fit` for the posterior draws but the method and seed:
+        ``draws``, ``tune``, ``chains``, the method's defaults where None."""
+        from pm_birl.fitting.mcmc import NUTS_DEFAULTS as defaults
+
+        return {
+            k: defaults[k] if getattr(self, k) is None else getattr(self, k)
+            for k in ("draws", "tune", "chains")
+        }
 
     def to_dict(self) -> dict[str, Any]:
         """Every field, JSON-ready (tuples as lists); ``AirportExperiment(**d)`` rebuilds it."""
@@ -450,6 +461,8 @@ class BehaviourOutcome:
         Generating weights.
     demonstrations : Demonstrations
         The expert's closed-loop demonstrations as trajectories on the timed graph.
+    demonstration_runs : list of ClosedLoopRun
+        The expert's runs they came from.
     fit : TrajectoryFit
         The MAP iterations on the timed graph.
     posterior : FitResult
@@ -475,6 +488,7 @@ class BehaviourOutcome:
     behaviour: str
     w_true: np.ndarray
     demonstrations: Any
+    demonstration_runs: list
     fit: Any
     posterior: Any
     diagnosis: Any
@@ -773,25 +787,39 @@ def _prior(exp: AirportExperiment, n_features: int):
 
 def _closed_loop_runs(timed, weights, n, *, rng, exp: AirportExperiment):
     """``n`` closed-loop runs of the optimal policy of ``weights`` and their metrics."""
-    import pandas as pd
 
     from pm_birl.experiments.closed_loop import run_closed_loop
+    from pm_birl.worlds.navigation.timed import Replanner
+
+    W = np.atleast_2d(np.asarray(weights, dtype=np.float64))
+    # one replanner per distinct weight vector: its values after the window are cached
+    planners = [Replanner(timed, w) for w in W] if len(W) > 1 else [Replanner(timed, W[0])]
+    runs = [
+        run_closed_loop(
+            timed, W[i % len(W)], rng=rng, max_time=exp.max_time,
+            replanner=planners[i % len(planners)],
+        )
+        for i in range(n)
+    ]  # fmt: skip
+    return runs, _run_metrics(timed.scene, runs)
+
+
+def _run_metrics(scene, runs):
+    """The closed-loop metrics of runs, one row per run."""
+    import pandas as pd
+
     from pm_birl.experiments.crowd_metrics import closed_loop_metrics
 
-    runs, rows = [], []
-    W = np.atleast_2d(weights)
-    for i in range(n):
-        run = run_closed_loop(timed, W[i % len(W)], rng=rng, max_time=exp.max_time)
-        runs.append(run)
-        rows.append(
-            dict(
-                closed_loop_metrics(
-                    timed.scene, run.times, run.poses, run.people, run.people_velocities,
-                    reached=run.reached, collisions=run.collisions,
-                )
+    rows = [
+        dict(
+            closed_loop_metrics(
+                scene, r.times, r.poses, r.people, r.people_velocities,
+                reached=r.reached, collisions=r.collisions,
             )
-        )  # fmt: skip
-    return runs, pd.DataFrame(rows, columns=list(CLOSED_LOOP_METRIC_NAMES), dtype=np.float64)
+        )
+        for r in runs
+    ]  # fmt: skip
+    return pd.DataFrame(rows, columns=list(CLOSED_LOOP_METRIC_NAMES), dtype=np.float64)
 
 
 def run_airport_experiment(
@@ -870,9 +898,9 @@ def _run(exp: AirportExperiment, bar, shown: bool) -> AirportResult:
         seconds = {}
         t = time.perf_counter()
         bar.update(info=f"{b}: demonstrations")
-        demos = closed_loop_demonstrations(
+        demos, demo_runs = closed_loop_demonstrations(
             timed, weights[b], exp.n_demonstrations, rng=np.random.default_rng(s_demo),
-            rationality=exp.expert_beta,
+            rationality=exp.expert_beta, max_time=exp.max_time, return_runs=True,
         )  # fmt: skip
         seconds["demonstrations"] = time.perf_counter() - t
         bar.advance(info=f"{b}: MAP iterations")
@@ -885,7 +913,8 @@ def _run(exp: AirportExperiment, bar, shown: bool) -> AirportResult:
         bar.advance(info=f"{b}: posterior draws")
         t = time.perf_counter()
         post = fit_model(
-            fit.model, random_seed=int(np.random.default_rng(s_post).integers(2**31 - 1)),
+            fit.model, method=exp.posterior_method,
+            random_seed=int(np.random.default_rng(s_post).integers(2**31 - 1)),
             progressbar=False, **exp.sampler_kwargs(),
         )  # fmt: skip
         seconds["posterior"] = time.perf_counter() - t
@@ -902,7 +931,8 @@ def _run(exp: AirportExperiment, bar, shown: bool) -> AirportResult:
         medians = _summary_table(table)["median"]
         distances = metric_distances(medians, ref_table[list(DISTANCE_METRICS)])
         outcomes[b] = BehaviourOutcome(
-            behaviour=b, w_true=weights[b], demonstrations=demos, fit=fit, posterior=post,
+            behaviour=b, w_true=weights[b], demonstrations=demos, demonstration_runs=demo_runs,
+            fit=fit, posterior=post,
             diagnosis=diagnosis, draws=draws, run_weights=draws[pick], runs=runs,
             metrics=table, distances=distances, seconds=seconds,
         )  # fmt: skip
