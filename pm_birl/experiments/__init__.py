@@ -10,9 +10,17 @@
   :class:`NavigationResult`, their JSON-ready figures and PNGs;
 * :mod:`~pm_birl.experiments.behaviours`: the navigation behaviours and their experts;
   :mod:`~pm_birl.experiments.behaviour_metrics`: the behaviour metrics and distances;
-* :mod:`~pm_birl.experiments.cards`: model cards (TOML) that describe an experiment.
+* :mod:`~pm_birl.experiments.cards`: model cards (TOML) that describe an experiment;
+* :mod:`~pm_birl.experiments.closed_loop`: :func:`run_closed_loop` (a policy among moving
+  people on a timed graph, replanning at each decision) and
+  :func:`closed_loop_demonstrations`.
 """
 
+from pm_birl.experiments.closed_loop import (
+    ClosedLoopRun,
+    closed_loop_demonstrations,
+    run_closed_loop,
+)
 from pm_birl.experiments.gridworld import ExperimentResult, GridworldExperiment, run_experiment
 from pm_birl.experiments.navigation import (
     NavigationExperiment,
@@ -21,10 +29,13 @@ from pm_birl.experiments.navigation import (
 )
 
 __all__ = [
+    "ClosedLoopRun",
     "ExperimentResult",
     "GridworldExperiment",
     "NavigationExperiment",
     "NavigationResult",
+    "closed_loop_demonstrations",
+    "run_closed_loop",
     "run_experiment",
     "run_navigation_experiment",
 ]

@@ -17,9 +17,17 @@ in the state. From a :class:`~pm_birl.worlds.navigation.graph.NavigationGraph` w
   nominal trajectory scored against the people where the crowd model puts them while the
   robot drives it, starting at the slice's time.
 * With ``wait=True`` (the default) every non-goal vertex has one more action slot,
-  ``A_nav`` (the last), *wait*: stand still at the vertex pose for one slice, to
-  ``(v, min(K - 1, k + 1))`` with probability 1, scored as the standing pose against the
-  people of that slice. Without it a robot can only let a walker pass by a detour.
+  ``A_nav`` (the last), *wait*: stand still at the vertex pose for ``wait_slices``
+  slices, to ``(v, min(K - 1, k + wait_slices))`` with probability 1, scored as the
+  standing pose against the people of those seconds. Without it a robot can only let a
+  walker pass by a detour. A wait lasts the median controller's duration (4 s on the
+  airport) by default, because the discount applies once per action: a wait of one 1 s
+  slice is discounted like a whole controller, so waiting (which postpones, and so
+  discounts, every later cost) came out 3-4 times cheaper per second than driving.
+  Measured on ``presets.airport(rng=0)``'s 150-vertex graph in closed loop: with 1 s
+  waits the polite robot waited 14 times and arrived after 38.6 s, on a 110-vertex graph
+  it waited 28 times and timed out at 47 s, merge waited 47 times and timed out; with
+  waits of the median duration polite arrived after 28.7-29.3 s, merge after 30 s.
 * The last slice ``K - 1`` is the scene frozen at its time (a static copy,
   ``scene.at_time(t_{K-1})`` without its crowd): its controllers stay in the last slice,
   so a robot that has not arrived by then keeps paying the costs of driving (there is no
@@ -59,30 +67,31 @@ measures it.
 
 Choosing the slice width and the number of slices
 -------------------------------------------------
-Measured on ``presets.airport(rng=0)`` with its 150-vertex graph (1570 controllers of
-0.8-8 s, fastest path 20.7 s; ``benchmarks/bench_closed_loop.py --fidelity``), along the
-timed graph's optimal path of each behaviour (polite, sociable, rude, merge, no_merge):
-"lag" is the largest difference between the slice time at which the graph scores a
-controller and the time the robot really starts it, "error" the relative difference of
-the path's people features (relation, social, density, flow heading) between the two.
+Measured with ``benchmarks/bench_closed_loop.py --fidelity``, along the timed graph's
+optimal path of each behaviour (polite, sociable, rude, merge, no_merge): "lag" is the
+largest difference between the slice time at which the graph scores a controller and the
+time the robot really starts it, "error" the relative difference of the path's people
+features (relation, social, density, flow heading) between the two. Two scenes: the
+default ``presets.airport(rng=0)`` (14 people, 150 vertices, 1570 controllers of 0.8-8 s,
+fastest path 20.7 s; 1 s waits at the time) and the benchmark's airport of 30 people
+(150 vertices, 1553 controllers; median-duration waits):
 
-=========  =======  ========  ================  ================  ===============
-slice      states   build     round: error      ceil: error       round: lag
-=========  =======  ========  ================  ================  ===============
-0.5 s      12600    2.6 s     3-15 %            3-15 %            0.2-0.8 s
-1.0 s      6450     1.2 s     0.6-4.5 %         6-25 %            0.3-1.1 s
-2.0 s      3300     0.6 s     2-14 %            11-45 %           0.9-2.4 s
-=========  =======  ========  ================  ================  ===============
+=========  =======  ========  ===========================  ===========================
+slice      states   build     round: error (14 / 30 ppl)   ceil: error (14 / 30 ppl)
+=========  =======  ========  ===========================  ===========================
+0.5 s      12750    2.6-3.9s  3-15 % / 0.3-2.5 %           3-15 % / 1-10 %
+1.0 s      6450     1.2-2.6s  0.6-4.5 % / 1-10 %           6-25 % / 1.5-17 %
+2.0 s      3300     0.6-1.5s  2-14 % / 2-9 %               11-45 % / 2-25 %
+=========  =======  ========  ===========================  ===========================
 
-Rounding durations to the *nearest* slice keeps the lag a random walk around 0; rounding
-up drifts by half a slice per controller (3-3.6 s at 1 s slices). 0.5 s slices double the
-states and do not score better: each wait is discounted like a whole controller, so the
-polite, sociable and merge policies wait 80 slices (40 s) before leaving, an artefact of
-the per-controller discount that shrinks with wider slices (at 1 s the polite policy
-waits 4 s to let people pass, the others drive on). Hence ``slice = 1 s``. The default
-``n_slices`` is ``max(20, ceil(2 * T_fast / slice) + 1)``, ``T_fast`` the nominal duration
-of the fastest path from the start to the goal (43 slices on the airport): twice the
-fastest time leaves room for waits and detours (the paths above take 21-28 s).
+The lags of rounding to the nearest slice were 0.3-1.8 s at 1 s slices, of rounding up
+3-5 s (a drift of half a slice per controller), hence the rounding. 0.5 s slices score
+better on the busier scene but double the states, the build, the fit's world and the
+controllers a replan re-scores (the largest part of its time); 2 s slices lag by up to
+4.4 s, about a person's passing. Hence ``slice = 1 s``. The default ``n_slices`` is
+``max(20, ceil(2 * T_fast / slice) + 1)``, ``T_fast`` the nominal duration of the fastest
+path from the start to the goal (43 slices on the airport): twice the fastest time leaves
+room for waits and detours (the paths above take 21-30 s).
 """
 
 from __future__ import annotations
@@ -179,6 +188,7 @@ def build_timed_graph(
     slice: float = 1.0,  # noqa: A002  (the design's name for the slice width)
     n_slices: int | None = None,
     wait: bool = True,
+    wait_time: float | None = None,
 ) -> TimedGraph:
     """The time-expanded controller graph of a navigation graph's (moving) scene.
 
@@ -196,6 +206,9 @@ def build_timed_graph(
         1)`` by default (the horizon is ``(K - 1) * slice`` seconds).
     wait : bool, default True
         Give every non-goal vertex a *wait* action (the last slot).
+    wait_time : float, optional
+        Seconds a wait lasts, rounded to whole slices (at least one); by default the
+        median nominal controller duration (see the module notes for why).
 
     Returns
     -------
@@ -208,7 +221,8 @@ def build_timed_graph(
         at most one duration feature).
     ParameterError
         For a ``slice`` that is not a finite number >= ``nav.dt``, an ``n_slices`` that is
-        not an int >= 2, or a ``wait`` that is not a bool.
+        not an int >= 2, a ``wait`` that is not a bool, or a ``wait_time`` that is not a
+        positive number.
     """
     nav = _check_nav(nav)
     width = check_real("slice", slice, lower=0.0, strict=True)
@@ -223,7 +237,12 @@ def build_timed_graph(
     K = check_int("n_slices", n_slices, lower=2)
     if not isinstance(wait, bool | np.bool_):
         raise ParameterError(f"`wait` must be a bool, got {wait!r}")
-    return TimedGraph(nav, slice=width, n_slices=K, wait=bool(wait))
+    if wait_time is None:
+        d = nav.durations
+        wait_time = float(np.median(d[np.isfinite(d)])) if np.isfinite(d).any() else width
+    wait_time = check_real("wait_time", wait_time, lower=0.0, strict=True)
+    wait_slices = max(1, round(wait_time / width))
+    return TimedGraph(nav, slice=width, n_slices=K, wait=bool(wait), wait_slices=wait_slices)
 
 
 class TimedGraph:
@@ -255,12 +274,15 @@ class TimedGraph:
         Slices each action takes (0 where unavailable).
     """
 
-    def __init__(self, nav: NavigationGraph, *, slice: float, n_slices: int, wait: bool) -> None:  # noqa: A002
+    def __init__(  # noqa: A002
+        self, nav: NavigationGraph, *, slice: float, n_slices: int, wait: bool, wait_slices: int
+    ) -> None:
         self.nav = nav
         self.scene = nav.scene
         self.slice = float(slice)
         self.n_slices = int(n_slices)
         self.wait = bool(wait)
+        self.wait_slices = int(wait_slices)
         self.t_origin = float(getattr(self.scene, "time", 0.0))
         Sn, An = nav.n_states, nav.n_actions
         A = An + int(self.wait)
@@ -285,7 +307,7 @@ class TimedGraph:
             mask[:, :An], np.maximum(1, np.rint(dur / self.slice)).astype(np.int64), 0
         )
         if self.wait:
-            steps[:, An] = np.where(mask[:, An], 1, 0)
+            steps[:, An] = np.where(mask[:, An], self.wait_slices, 0)
         self.steps = steps
         steps.setflags(write=False)
         # successors of each pair, padded: (Sn, A, M) vertices and probabilities
@@ -304,7 +326,7 @@ class TimedGraph:
         self._succ_u, self._succ_p = succ_u, succ_p
         # padded nominal trajectories (final pose repeated) and their lengths (poses)
         self._dt = nav.dt
-        n_wait = max(1, int(round(self.slice / self._dt)))
+        n_wait = max(1, int(round(self.wait_slices * self.slice / self._dt)))
         lengths = np.zeros((Sn, A), dtype=np.int64)
         trajs: dict[tuple[int, int], np.ndarray] = {}
         poses = nav.poses
@@ -330,7 +352,7 @@ class TimedGraph:
         if self._n_extra:
             self._extra[:, :An] = nm.features[:, :, F:]
             if self.wait:
-                self._extra[:, An, :] = self.slice
+                self._extra[:, An, :] = self.wait_slices * self.slice
         # build-time features, slice by slice
         feats = np.zeros((self.n_slices, Sn, A, len(nav.feature_names)))
         for k in range(self.n_slices):
@@ -1148,7 +1170,16 @@ class Replanner:
         """``Q*`` on the build-time features, shape ``(S, A)`` (a copy)."""
         return self._Q.copy()
 
-    def q(self, vertex: int, time: float, positions, velocities, *, headings=None) -> np.ndarray:
+    def q(
+        self,
+        vertex: int,
+        time: float,
+        positions,
+        velocities,
+        *,
+        headings=None,
+        at_slice: int | None = None,
+    ) -> np.ndarray:
         """``Q*`` of the robot's timed state ``(vertex, time)`` after re-scoring the window.
 
         Parameters
@@ -1160,6 +1191,10 @@ class Replanner:
         positions, velocities : array_like, shape (P, 2)
             The people now.
         headings : array_like, shape (P,), optional
+        at_slice : int, optional
+            Decide at the timed state of ``vertex`` in this slice instead of ``time``'s (a
+            robot that keeps the graph's clock); the window then runs from this slice to
+            the slice of ``time + window``, its first slice scored from ``time``.
 
         Returns
         -------
@@ -1172,6 +1207,13 @@ class Replanner:
         timed = self.timed
         s = timed.state(vertex, time)
         k0, k1 = _window(timed, time, self.window)
+        if at_slice is not None:
+            k0 = check_int("at_slice", at_slice, lower=0, error=WorldError)
+            if k0 >= timed.n_slices:
+                raise WorldError(
+                    f"`at_slice` must be 0 <= at_slice < {timed.n_slices}, got {at_slice!r}"
+                )
+            k1 = max(k0, k1)
         v0 = s % timed.n_vertices
         if v0 == timed.nav.goal_vertex:
             return np.zeros(timed.n_actions)

@@ -101,9 +101,12 @@ def test_transitions_go_forward_in_time(walker):
         p = nav.mdp.transition_matrix()[[v * nav.n_actions + int(a)]].toarray().ravel()
         got = row.toarray().ravel()
         np.testing.assert_allclose(got[(2 + n) * S : (3 + n) * S], p)
-    # wait: one slice later, same vertex; none in the last slice (which is frozen)
+    # wait: wait_slices later (the median controller's duration), same vertex; none in
+    # the last slice (which is frozen)
     wa = timed.wait_action
-    assert timed.successor(v, wa) == S + v
+    d = nav.durations
+    assert timed.wait_slices == max(1, round(np.median(d[np.isfinite(d)]) / timed.slice))
+    assert timed.successor(v, wa) == timed.wait_slices * S + v
     last = (timed.n_slices - 1) * S + v
     assert not timed.mdp.action_mask[last, wa]
     with pytest.raises(WorldError, match="not available"):
@@ -122,11 +125,12 @@ def test_features_are_scored_at_the_slice_time(walker):
     for k in (0, 3, 9):
         want = scene.path_features(tr, nav.dt, t0=float(k))
         np.testing.assert_allclose(timed.mdp.features[k * S + v, a], want, rtol=1e-12)
-    # the wait stands at the vertex pose for one slice
-    stand = np.repeat(nav.poses[v][None], 11, axis=0)
+    # the wait stands at the vertex pose for its slices
+    n = timed.wait_slices
+    stand = np.repeat(nav.poses[v][None], 10 * n + 1, axis=0)
     want = scene.path_features(stand, nav.dt, t0=4.0)
     np.testing.assert_allclose(timed.mdp.features[4 * S + v, timed.wait_action], want)
-    assert timed.mdp.features[4 * S + v, timed.wait_action, 2] == pytest.approx(1.0)
+    assert timed.mdp.features[4 * S + v, timed.wait_action, 2] == pytest.approx(n)
     # the last slice is the scene frozen at its time
     t_last = timed.time_of_slice(timed.n_slices - 1)
     frozen = Scene(
@@ -170,6 +174,8 @@ def test_with_features_plans_like_the_world(walker):
 
 def test_without_wait(walker):
     nav, _ = walker
+    one = build_timed_graph(nav, wait_time=0.2)
+    assert one.wait_slices == 1 and one.successor(0, one.wait_action) == nav.n_states
     timed = build_timed_graph(nav, slice=2.0, n_slices=5, wait=False)
     assert timed.n_actions == nav.n_actions and timed.wait_action is None
     assert timed.n_states == 5 * nav.n_states and timed.horizon == 8.0
@@ -187,6 +193,8 @@ def test_bad_input(walker):
         build_timed_graph(nav, n_slices=1)
     with pytest.raises(ParameterError, match="wait"):
         build_timed_graph(nav, wait="yes")
+    with pytest.raises(ParameterError, match="wait_time"):
+        build_timed_graph(nav, wait_time=0.0)
     with pytest.raises(WorldError, match="vertex"):
         timed.state(nav.n_states, 0.0)
     with pytest.raises(WorldError, match="before"):
