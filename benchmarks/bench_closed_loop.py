@@ -5,10 +5,13 @@ Run from the repository root::
     python benchmarks/bench_closed_loop.py              # replanning (a minute or two)
     python benchmarks/bench_closed_loop.py --fidelity   # slice width: states vs fidelity
     python benchmarks/bench_closed_loop.py --runs 10    # also closed-loop runs
+    python benchmarks/bench_closed_loop.py --scene busy # presets.busy_airport(n_people=30)
 
-The scene is ``presets.airport(rng=seed, n_groups=4, n_flow=14, n_singles=8)``: 30 moving
-people (4 standing pairs, a flow of 14, 8 strollers), with its 150-vertex controller
-graph (``build_navigation_graph(scene, rng=seed, n_initial=80)``).
+The scene is ``presets.airport(rng=seed, n_groups=4, n_flow=14, n_singles=8)`` (30
+moving people: 4 standing pairs, a flow of 14, 8 strollers; the paper's seven features)
+or, with ``--scene busy``, ``presets.busy_airport(rng=seed, n_people=30)`` (groups,
+singles, a flow and walkers toward the goal; eight features), with its 150-vertex
+controller graph (``build_navigation_graph(scene, rng=seed, n_initial=80)``).
 
 **Replanning.** The target of issue 14 is >= 10 Hz (<= 100 ms per replan) on a
 150-vertex graph with 30 moving people. Each replan is what a closed-loop decision costs
@@ -26,6 +29,11 @@ starts it, and the relative difference of the path's people features (relation, 
 density, flow heading) between the two, for durations rounded to the nearest slice (the
 timed graph) and rounded up.
 
+**Closed-loop runs** (``--runs N``): ``N`` runs of each behaviour's optimal policy
+(:func:`pm_birl.experiments.closed_loop.run_closed_loop`, default settings: people
+reacting, the timed horizon as time-out), with the wall time per run and per simulated
+second, the replans' median, the success rate, collisions and the runs' durations.
+
 Times are wall-clock seconds on this machine, which is shared (2 cores): the load
 average is printed with every table.
 """
@@ -41,9 +49,10 @@ import time
 import numpy as np
 
 from pm_birl.experiments.behaviours import behaviour_weights
+from pm_birl.experiments.closed_loop import run_closed_loop
 from pm_birl.planning import optimal_q
+from pm_birl.worlds.navigation import presets
 from pm_birl.worlds.navigation.builder import build_navigation_graph
-from pm_birl.worlds.navigation.presets import airport
 from pm_birl.worlds.navigation.timed import Replanner, build_timed_graph
 
 BEHAVIOURS = ("polite", "sociable", "rude", "merge", "no_merge")
@@ -53,8 +62,21 @@ def _load() -> str:
     return "load {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
 
 
+SCENE = {"kind": "airport"}
+
+
 def _scene(seed: int):
-    return airport(rng=seed, n_groups=4, n_flow=14, n_singles=8)
+    if SCENE["kind"] == "busy":
+        return presets.busy_airport(rng=seed, n_people=30)
+    return presets.airport(rng=seed, n_groups=4, n_flow=14, n_singles=8)
+
+
+def _weights(behaviour: str, names):
+    if SCENE["kind"] == "busy":
+        from pm_birl.experiments.behaviours import airport_weights
+
+        return airport_weights(behaviour, names)
+    return behaviour_weights(behaviour, names)
 
 
 def _graph(seed: int):
@@ -83,9 +105,9 @@ def bench_replan(seed: int, windows, n_random: int) -> None:
     t0 = time.perf_counter()
     timed = build_timed_graph(nav)
     t_timed = time.perf_counter() - t0
-    print(f"\nairport seed {seed}: {len(scene.people)} people, {nav} built in {t_nav:.1f} s")
+    print(f"\n{SCENE['kind']} seed {seed}: {len(scene.people)} people, {nav} built in {t_nav:.1f} s")
     print(f"{timed} built in {t_timed:.1f} s ({_load()})")
-    w = behaviour_weights("polite", nav.feature_names)
+    w = _weights("polite", nav.feature_names)
     t0 = time.perf_counter()
     optimal_q(timed, w)
     t_opt = time.perf_counter() - t0
@@ -133,7 +155,7 @@ def bench_fidelity(seed: int) -> None:
         timed = build_timed_graph(nav, slice=width)
         build = time.perf_counter() - t0
         for beh in BEHAVIOURS:
-            Q = timed.q_values(behaviour_weights(beh, names))
+            Q = timed.q_values(_weights(beh, names))
             s, pairs = timed.start_state, []
             while not timed.mdp.terminal[s] and len(pairs) < 200:
                 a = int(np.argmax(Q[s]))
@@ -164,19 +186,52 @@ def bench_fidelity(seed: int) -> None:
             )
 
 
+def bench_runs(seed: int, n_runs: int) -> None:
+    scene, nav, _ = _graph(seed)
+    timed = build_timed_graph(nav)
+    print(f"\nclosed-loop runs, {SCENE['kind']} seed {seed}, {len(scene.people)} people, {timed}")
+    print(
+        f"{'behaviour':>10} {'runs':>5} {'reached':>8} {'collisions':>11} {'T s (med)':>10} "
+        f"{'wall s/run':>11} {'wall/sim s':>11} {'replan ms':>10}  load"
+    )
+    behaviours = BEHAVIOURS if SCENE["kind"] == "airport" else (*BEHAVIOURS, "slipstream")
+    for beh in behaviours:
+        w = _weights(beh, nav.feature_names)
+        rp = Replanner(timed, w)
+        rng = np.random.default_rng(seed)
+        runs, walls = [], []
+        for _ in range(n_runs):
+            t0 = time.perf_counter()
+            runs.append(run_closed_loop(timed, w, rng=rng, replanner=rp))
+            walls.append(time.perf_counter() - t0)
+        sim = sum(r.duration for r in runs)
+        replan = np.concatenate([r.replan_seconds for r in runs])
+        print(
+            f"{beh:>10} {n_runs:>5} {np.mean([r.reached for r in runs]):>8.0%} "
+            f"{sum(r.collisions for r in runs):>11} "
+            f"{np.median([r.duration for r in runs]):>10.1f} {np.mean(walls):>11.2f} "
+            f"{sum(walls) / sim:>11.3f} {1e3 * np.median(replan):>10.1f}  {_load()}"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--windows", type=float, nargs="+", default=[4.0, 6.0, 8.0])
     parser.add_argument("--random", type=int, default=30, help="random decisions per window")
     parser.add_argument("--fidelity", action="store_true", help="the slice-width table")
+    parser.add_argument("--runs", type=int, default=0, help="closed-loop runs per behaviour")
+    parser.add_argument("--scene", choices=("airport", "busy"), default="airport")
     args = parser.parse_args()
+    SCENE["kind"] = args.scene
     logging.basicConfig(level=logging.WARNING)
     print(f"{platform.platform()}, {os.cpu_count()} CPUs, {_load()}")
     if args.fidelity:
         bench_fidelity(args.seed)
         return
     bench_replan(args.seed, args.windows, args.random)
+    if args.runs:
+        bench_runs(args.seed, args.runs)
 
 
 if __name__ == "__main__":

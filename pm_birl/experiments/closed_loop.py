@@ -201,7 +201,7 @@ def run_closed_loop(
         The local controller, with its noise; ``POSQController(dt=nav.dt)`` by default
         (the builder's default). Its ``dt`` must be the graph's.
     replanner : Replanner, optional
-        Reuse one (its weights and window are used); a new one by default.
+        Reuse one, made for ``weights`` (its window is used); a new one by default.
 
     Returns
     -------
@@ -212,16 +212,21 @@ def run_closed_loop(
     ParameterError
         For a ``timed`` that is not a TimedGraph, weights of the wrong shape, a missing
         ``rng``, a non-positive ``rationality`` or ``max_time``, a controller whose ``dt``
-        is not ``nav.dt``, or a replanner of another graph.
+        is not ``nav.dt``, or a replanner of another graph or other weights.
     """
     timed = _check_timed(timed)
     gen = _check_rng(rng)
     beta = _check_rationality(rationality)
+    w = check_weights("weights", weights, timed.feature_names)
     if replanner is None:
-        w = check_weights("weights", weights, timed.feature_names)
         replanner = Replanner(timed, w, window=window)
     elif not isinstance(replanner, Replanner) or replanner.timed is not timed:
         raise ParameterError("`replanner` must be a Replanner of this `timed` graph")
+    elif not np.array_equal(replanner.w, w):
+        raise ParameterError(
+            f"`replanner` plans for weights {replanner.w.tolist()}, not `weights` = "
+            f"{w.tolist()}"
+        )
     horizon = timed.horizon if max_time is None else max_time
     horizon = check_real("max_time", horizon, lower=0.0, strict=True)
     if not isinstance(react, bool | np.bool_):

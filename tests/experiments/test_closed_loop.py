@@ -206,5 +206,7 @@ def test_bad_input(line):
         run_closed_loop(timed, RUDE, rng=0, controller=POSQController(dt=0.05))
     with pytest.raises(ParameterError, match="replanner"):
         run_closed_loop(timed, RUDE, rng=0, replanner=object())
+    with pytest.raises(ParameterError, match="replanner"):
+        run_closed_loop(timed, RUDE, rng=0, replanner=Replanner(timed, POLITE))
     with pytest.raises(ParameterError, match="`n`"):
         closed_loop_demonstrations(timed, RUDE, 0, rng=0)

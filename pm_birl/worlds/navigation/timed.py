@@ -1053,7 +1053,7 @@ def _evaluate(timed: TimedGraph, pi: np.ndarray, r: np.ndarray, live: np.ndarray
     A controller reaches its target or stays (the navigation graph's outcomes), so where
     the policy's targets form chains into the goal the values follow exactly vertex by
     vertex from the goal, ``V(v) = (r + g sum_{u != v} p_u V(u)) / (1 - g p_v)``; only a
-    policy whose targets loop needs the dense solve of ``(I - g P_pi) V = r``.
+    policy whose targets loop needs the (sparse) solve of ``(I - g P_pi) V = r``.
     """
     Sn = timed.n_vertices
     g = timed.discount
@@ -1074,11 +1074,18 @@ def _evaluate(timed: TimedGraph, pi: np.ndarray, r: np.ndarray, live: np.ndarray
         V[idx] = (r[idx] + g * oth) / (1.0 - g * self_p[idx])
         done[idx] = True
         pending -= idx.size
-    if pending:  # the policy loops: dense solve
-        M = np.eye(Sn)
+    if pending:  # the policy loops: a sparse direct solve (SuperLU, no BLAS threads)
+        import scipy.sparse as sp
+        import scipy.sparse.linalg as spla
+
         keep = p > 0
-        np.add.at(M, (np.broadcast_to(rows[:, None], u.shape)[keep], u[keep]), -g * p[keep])
-        V = np.linalg.solve(M, np.where(live, r, 0.0))
+        r_idx = np.broadcast_to(rows[:, None], u.shape)[keep]
+        M = sp.csc_array(
+            (np.concatenate([np.ones(Sn), -g * p[keep]]),
+             (np.concatenate([rows, r_idx]), np.concatenate([rows, u[keep]]))),
+            shape=(Sn, Sn),
+        )  # fmt: skip
+        V = np.asarray(spla.spsolve(M, np.where(live, r, 0.0)), dtype=np.float64)
     return V
 
 
