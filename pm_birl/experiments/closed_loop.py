@@ -224,8 +224,7 @@ def run_closed_loop(
         raise ParameterError("`replanner` must be a Replanner of this `timed` graph")
     elif not np.array_equal(replanner.w, w):
         raise ParameterError(
-            f"`replanner` plans for weights {replanner.w.tolist()}, not `weights` = "
-            f"{w.tolist()}"
+            f"`replanner` plans for weights {replanner.w.tolist()}, not `weights` = {w.tolist()}"
         )
     horizon = timed.horizon if max_time is None else max_time
     horizon = check_real("max_time", horizon, lower=0.0, strict=True)
@@ -426,12 +425,13 @@ class _Run:
                 segment += 1
             vertex = nxt_vertex
         rec = self.rec
+        T = len(rec["t"])
         return ClosedLoopRun(
             times=np.array(rec["t"]),
             poses=np.array(rec["pose"]),
-            people=np.array(rec["pos"]).reshape(-1, self.P, 2),
-            people_velocities=np.array(rec["vel"]).reshape(-1, self.P, 2),
-            people_headings=np.array(rec["head"]).reshape(-1, self.P),
+            people=np.array(rec["pos"]).reshape(T, self.P, 2),
+            people_velocities=np.array(rec["vel"]).reshape(T, self.P, 2),
+            people_headings=np.array(rec["head"]).reshape(T, self.P),
             reached=bool(self.reached),
             collisions=int(self.collisions),
             timed_out=bool(not self.reached),

@@ -26,6 +26,8 @@ from pm_birl.worlds.navigation.timed import Replanner, build_timed_graph
 #: social, goal_deviation, time
 RUDE = np.array([0.0, -0.5, -0.1])
 POLITE = np.array([-3.0, -0.05, -0.1])
+#: relation, social, goal_deviation, time (the lobby's features)
+POLITE_LOBBY = np.array([-2.0, -1.35, -0.002, -0.1])
 
 
 @pytest.fixture(scope="module")
@@ -186,6 +188,21 @@ def test_busy_airport_runs():
     w[timed.feature_names.index("time")] = -0.1
     run = run_closed_loop(timed, w, rng=0, max_time=15.0)
     assert run.people.shape[1] == len(scene.people) and run.n_decisions >= 1
+
+
+def test_static_scene_and_no_people():
+    lobby = presets.lobby(rng=0)  # static: the people stand still
+    nav = build_navigation_graph(lobby, rng=0, max_vertices=60, progressbar=False)
+    run = run_closed_loop(build_timed_graph(nav), POLITE_LOBBY, rng=0)
+    assert run.reached
+    np.testing.assert_array_equal(run.people, np.broadcast_to(run.people[0], run.people.shape))
+    empty = Scene(
+        (10.0, 10.0), (1.0, 5.0, 0.0), (9.0, 5.0), feature_names=("goal_deviation", "time")
+    )
+    nav = build_navigation_graph(empty, rng=0, max_vertices=60, progressbar=False)
+    run = run_closed_loop(build_timed_graph(nav), [-0.5, -0.1], rng=0)
+    assert run.reached and run.collisions == 0
+    assert run.people.shape == (run.times.size, 0, 2)
 
 
 def test_bad_input(line):
