@@ -32,7 +32,8 @@ timed graph) and rounded up.
 **Closed-loop runs** (``--runs N``): ``N`` runs of each behaviour's optimal policy
 (:func:`pm_birl.experiments.closed_loop.run_closed_loop`, default settings: people
 reacting, the timed horizon as time-out), with the wall time per run and per simulated
-second, the replans' median, the success rate, collisions and the runs' durations.
+second, the replans' median, the success rate, collisions with people, contacts with
+obstacles and the runs' durations.
 
 Times are wall-clock seconds on this machine, which is shared (2 cores): the load
 average is printed with every table.
@@ -105,7 +106,8 @@ def bench_replan(seed: int, windows, n_random: int) -> None:
     t0 = time.perf_counter()
     timed = build_timed_graph(nav)
     t_timed = time.perf_counter() - t0
-    print(f"\n{SCENE['kind']} seed {seed}: {len(scene.people)} people, {nav} built in {t_nav:.1f} s")
+    kind = SCENE["kind"]
+    print(f"\n{kind} seed {seed}: {len(scene.people)} people, {nav} built in {t_nav:.1f} s")
     print(f"{timed} built in {t_timed:.1f} s ({_load()})")
     w = _weights("polite", nav.feature_names)
     t0 = time.perf_counter()
@@ -191,7 +193,8 @@ def bench_runs(seed: int, n_runs: int) -> None:
     timed = build_timed_graph(nav)
     print(f"\nclosed-loop runs, {SCENE['kind']} seed {seed}, {len(scene.people)} people, {timed}")
     print(
-        f"{'behaviour':>10} {'runs':>5} {'reached':>8} {'collisions':>11} {'T s (med)':>10} "
+        f"{'behaviour':>10} {'runs':>5} {'reached':>8} {'collisions':>11} {'obstacle':>9} "
+        f"{'T s (med)':>10} "
         f"{'wall s/run':>11} {'wall/sim s':>11} {'replan ms':>10}  load"
     )
     behaviours = BEHAVIOURS if SCENE["kind"] == "airport" else (*BEHAVIOURS, "slipstream")
@@ -208,7 +211,7 @@ def bench_runs(seed: int, n_runs: int) -> None:
         replan = np.concatenate([r.replan_seconds for r in runs])
         print(
             f"{beh:>10} {n_runs:>5} {np.mean([r.reached for r in runs]):>8.0%} "
-            f"{sum(r.collisions for r in runs):>11} "
+            f"{sum(r.collisions for r in runs):>11} {sum(r.obstacle_contacts for r in runs):>9} "
             f"{np.median([r.duration for r in runs]):>10.1f} {np.mean(walls):>11.2f} "
             f"{sum(walls) / sim:>11.3f} {1e3 * np.median(replan):>10.1f}  {_load()}"
         )

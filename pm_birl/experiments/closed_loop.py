@@ -22,7 +22,10 @@
   (``reached``), or at ``max_time`` seconds (``timed_out``). A *collision* is the onset of
   contact with a person, the robot's centre within ``robot_radius + person_radius`` of the
   person's: ``collisions`` counts them (a person who stays in contact counts once); the
-  run goes on after one.
+  run goes on after one. Obstacles do not stop the robot (its controllers were checked
+  clear of them without noise); ``obstacle_contacts`` counts the onsets of poses that
+  are not free (``scene.is_free``: within ``robot_radius`` of an obstacle, or outside
+  the area).
 
 The robot's vertex and timed state
 ----------------------------------
@@ -104,6 +107,8 @@ class ClosedLoopRun:
     finished : ndarray of bool, shape (n,)
         Whether each action ran to its end (False for the last one if the run stopped
         during it).
+    obstacle_contacts : int
+        Onsets of poses that are not free of obstacles (or outside the area).
     """
 
     times: np.ndarray
@@ -121,6 +126,7 @@ class ClosedLoopRun:
     decision_times: np.ndarray
     arrived: np.ndarray
     finished: np.ndarray
+    obstacle_contacts: int = 0
 
     @property
     def duration(self) -> float:
@@ -442,7 +448,14 @@ class _Run:
             decision_times=np.array(out["t"], dtype=np.float64),
             arrived=np.array(out["arr"], dtype=bool),
             finished=np.array(out["fin"], dtype=bool),
+            obstacle_contacts=_onsets(~self.scene.is_free(np.array(rec["pose"])[:, :2])),
         )
+
+
+def _onsets(flags: np.ndarray) -> int:
+    """Number of False -> True switches of ``flags`` (T,), a True start counting one."""
+    f = np.asarray(flags, dtype=bool)
+    return int(f[:1].sum() + np.sum(f[1:] & ~f[:-1]))
 
 
 def closed_loop_demonstrations(

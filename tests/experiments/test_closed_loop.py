@@ -83,6 +83,8 @@ def test_optimal_policy_reaches_the_goal_in_the_moving_airport(airport):
     for arr in (run.states, run.actions, run.segments, run.decision_times, run.arrived):
         assert arr.shape == (n,)
     assert run.states[0] == timed.start_state
+    free = scene.is_free(run.poses[:, :2])
+    assert run.obstacle_contacts == int(np.sum(~free[1:] & free[:-1])) + int(not free[0])
     # each decision's state is in the slice of its time, give or take the clock's drift
     k = run.states // timed.n_vertices
     drift = run.decision_times - (timed.t_origin + k * timed.slice)
