@@ -1223,6 +1223,8 @@ class Replanner:
             k1 = max(k0, k1)
         v0 = s % timed.n_vertices
         if v0 == timed.nav.goal_vertex:
+            self.timings = dict.fromkeys(("predict", "score", "solve"), 0.0)
+            self.timings.update(total=_time.perf_counter() - tic, n_pairs=0.0)
             return np.zeros(timed.n_actions)
         pred = _prediction_for(timed, positions, velocities, time, k1, headings, self.step)
         t1 = _time.perf_counter()

@@ -300,6 +300,22 @@ def test_replanner_gives_the_rescored_q_of_the_robots_state(walker, t_now):
     assert rp.timings["n_pairs"] > 0
     # at the goal there is nothing to choose
     assert (rp.q(nav.goal_vertex, t_now, p.positions, p.velocities) == 0).all()
+    assert rp.timings["n_pairs"] == 0
+
+
+def test_replanner_at_the_graph_clocks_slice(walker):
+    nav, timed = walker
+    rp = Replanner(timed, W, window=5.0)
+    p = timed.scene.at_time(3.0).people
+    v = int(nav.targets[nav.start_vertex, 0])
+    q = rp.q(v, 3.0, p.positions, p.velocities)
+    np.testing.assert_array_equal(rp.q(v, 3.0, p.positions, p.velocities, at_slice=3), q)
+    # a slice ahead of the real time: the state of that slice, its window from there
+    ahead = rp.q(v, 3.0, p.positions, p.velocities, at_slice=5)
+    assert np.isfinite(ahead).sum() == np.isfinite(q).sum()
+    assert not np.allclose(ahead[np.isfinite(ahead)], q[np.isfinite(q)])
+    with pytest.raises(WorldError, match="at_slice"):
+        rp.q(v, 3.0, p.positions, p.velocities, at_slice=timed.n_slices)
 
 
 def test_rescoring_bad_input(walker):
