@@ -37,6 +37,10 @@ def _load() -> str:
     return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
+def _verdict(ok) -> str:
+    return "n/a" if ok is None else ("ok" if ok else "FAIL")
+
+
 def targets(args) -> None:
     exp0 = load_card(args.card)
     print(f"card {args.card}: {exp0!r}\n")
@@ -58,7 +62,7 @@ def targets(args) -> None:
             print(
                 f"{b:<10} {seed:>4} {'yes' if o.matched else 'no':>7} {o.closest!s:<10} "
                 f"{o.success_rate:>7.2f} {int(o.collisions.sum()):>7} {o.cosine:>6.3f} "
-                f"{'ok' if d.ok else 'FAIL':>5} {d.rhat_max:>6.3f} "
+                f"{_verdict(d.ok):>5} {d.rhat_max:>6.3f} "
                 f"{min(d.ess_bulk_min, d.ess_tail_min):>6.0f} {o.seconds['map']:>6.1f} "
                 f"{o.seconds['posterior']:>6.1f} {o.seconds['closed_loop']:>6.1f}",
                 flush=True,
@@ -70,7 +74,7 @@ def targets(args) -> None:
         matched = sum(o.matched for o in outs)
         success = float(np.mean([o.success_rate for o in outs]))
         cos = float(np.median([o.cosine for o in outs]))
-        ok = sum(bool(o.diagnosis.ok) for o in outs)
+        ok = sum(o.diagnosis.ok is True for o in outs)
         need = max(1, int(np.ceil(0.8 * len(outs))))
         print(
             f"{b:<10} {matched:>3}/{len(outs)} {'ok' if matched >= need else 'MISS':>4} "
@@ -117,7 +121,7 @@ def narrowing(args) -> None:
                 f"{name:<24} {len(result.scene.people):>6} {exp.n_demonstrations:>5} "
                 f"{r['median']:>13.3f} [{r['lower']:>7.3f}, {r['upper']:>7.3f}] {width:>6.3f} "
                 f"{'yes' if r['covered'] else 'no':>6} {o.cosine:>6.3f} "
-                f"{'ok' if o.diagnosis.ok else 'FAIL':>5} {time.perf_counter() - t:>7.1f} "
+                f"{_verdict(o.diagnosis.ok):>5} {time.perf_counter() - t:>7.1f} "
                 f"{_load()}",
                 flush=True,
             )

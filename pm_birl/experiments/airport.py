@@ -83,6 +83,9 @@ __all__ = [
     "BehaviourOutcome",
     "run_airport_experiment",
     "metric_distances",
+    "interval",
+    "plot_normativeness",
+    "plot_frames",
     "CARD_TABLES",
 ]
 
@@ -95,7 +98,7 @@ CONTRASTS: tuple[str, ...] = ("no_merge", "direct")
 #: Every behaviour whose closed-loop reference a learned policy is compared with.
 COMPARED: tuple[str, ...] = AIRPORT_BEHAVIOURS + CONTRASTS
 #: How the posterior draws are made after the MAP iterations.
-POSTERIOR_METHODS: tuple[str, ...] = ("nuts",)
+POSTERIOR_METHODS: tuple[str, ...] = ("nuts", "advi")
 
 _Names = Annotated[
     tuple[choice(AIRPORT_BEHAVIOURS), ...],
@@ -116,7 +119,8 @@ CARD_TABLES: dict[str, dict[str, CardKey]] = {
     | same_names("expert_beta"),
     "model": {"likelihood": ("trajectory",)} | same_names("beta", "prior_scale"),
     "fit": same_names("iterations", "n_uniform", "jacobian"),
-    "posterior": {"method": "posterior_method"} | same_names("draws", "tune", "chains"),
+    "posterior": {"method": "posterior_method"}
+    | same_names("draws", "tune", "chains", "advi_steps"),
     "closed_loop": same_names("n_expert_runs", "n_policy_runs", "max_time"),
     "output": {"png": None},
 }
@@ -174,14 +178,19 @@ class AirportExperiment(Config):
     jacobian : bool, default False
         Whether the MAP iterations include the prior's log-Jacobian
         (``fit_trajectory_birl(jacobian=...)``).
-    posterior_method : {"nuts"}, default "nuts"
+    posterior_method : {"nuts", "advi"}, default "nuts"
         How the posterior draws are made on the trajectory model of the final generated
-        set (:func:`pm_birl.fit`), a Markov chain that :func:`pm_birl.diagnose` checks.
-        (PolicyWalk, the package's other MCMC, takes the named priors only, not the cost
-        prior.)
+        set (:func:`pm_birl.fit`): NUTS, Markov chains that :func:`pm_birl.diagnose`
+        checks, or ADVI (mean-field, ``advi_steps`` steps, then ``draws`` independent
+        draws; its diagnosis is "not applicable"). PolicyWalk, the package's other MCMC,
+        takes the named priors only, not the cost prior.
     draws, tune, chains : int or None
-        Draws and tuning steps per chain, and chains; None (default) takes NUTS's
-        defaults (:data:`~pm_birl.fitting.mcmc.NUTS_DEFAULTS`).
+        NUTS: draws and tuning steps per chain, and chains; ADVI: ``draws`` draws (``tune``
+        and ``chains`` must be None). None (default) takes the method's defaults
+        (:data:`~pm_birl.fitting.mcmc.NUTS_DEFAULTS`; ADVI: 1000 draws).
+    advi_steps : int or None
+        ADVI's optimisation steps (``pm.fit(n=...)``), >= 1; None (default): the package's
+        :data:`~pm_birl.fitting.advi.ADVI_N` with ADVI; must be None with NUTS.
     n_expert_runs : int, default 10
         Closed-loop runs of each compared behaviour's reference, >= 1.
     n_policy_runs : int, default 20
@@ -223,6 +232,7 @@ class AirportExperiment(Config):
     draws: optional(integer(1), "the method's default") = None
     tune: optional(integer(0), "the method's default") = None
     chains: optional(integer(1), "the method's default") = None
+    advi_steps: optional(integer(1), "the package's default") = None
     n_expert_runs: integer(1) = 10
     n_policy_runs: integer(1) = 20
     max_time: optional(POSITIVE, "the timed graph's horizon") = None
@@ -252,12 +262,19 @@ class AirportExperiment(Config):
                 f"AirportExperiment `n_people` = {self.n_people} sets every count of the "
                 f"scene, so {sorted(counts)} must be left out (None)"
             )
-        kw = self.sampler_kwargs()
-        if self.n_policy_runs > kw["draws"] * kw["chains"]:
+        nuts = self.posterior_method == "nuts"
+        wrong = ["advi_steps"] if nuts else ["tune", "chains"]
+        for name in wrong:
+            if getattr(self, name) is not None:
+                raise ParameterError(
+                    f"AirportExperiment `{name}` = {getattr(self, name)!r} does not apply to "
+                    f"posterior_method {self.posterior_method!r}; expected None"
+                )
+        n_draws = self.n_draws
+        if self.n_policy_runs > n_draws:
             raise ParameterError(
                 f"AirportExperiment `n_policy_runs` = {self.n_policy_runs} exceeds the "
-                f"{kw['draws'] * kw['chains']} posterior draws (draws {kw['draws']} x chains "
-                f"{kw['chains']}); expected at most draws * chains"
+                f"{n_draws} posterior draws; expected at most draws (x chains with NUTS)"
             )
         return self
 
@@ -288,9 +305,23 @@ class AirportExperiment(Config):
             "jacobian": self.jacobian,
         }
 
+    @property
+    def n_draws(self) -> int:
+        """Posterior draws in all: draws x chains (NUTS) or draws (ADVI)."""
+        kw = self.sampler_kwargs()
+        return kw["draws"] * kw["chains"] if "chains" in kw else kw["n_draws"]
+
     def sampler_kwargs(self) -> dict[str, Any]:
         """Keywords of :func:`pm_birl.fit` for the posterior draws but the method and seed:
-        ``draws``, ``tune``, ``chains``, the method's defaults where None."""
+        NUTS's ``draws``, ``tune``, ``chains``, or ADVI's ``n`` and ``n_draws``, the
+        method's defaults where None."""
+        if self.posterior_method == "advi":
+            from pm_birl.fitting.advi import ADVI_DRAWS, ADVI_N
+
+            return {
+                "n": ADVI_N if self.advi_steps is None else self.advi_steps,
+                "n_draws": ADVI_DRAWS if self.draws is None else self.draws,
+            }
         from pm_birl.fitting.mcmc import NUTS_DEFAULTS as defaults
 
         return {
@@ -468,7 +499,8 @@ class BehaviourOutcome:
     posterior : FitResult
         The posterior draws (NUTS on the final generated set).
     diagnosis : Diagnosis
-        :func:`pm_birl.diagnose` of ``w`` at its default settings.
+        :func:`pm_birl.diagnose` of ``w`` at its default settings ("not applicable", ``ok``
+        None, for ADVI's independent draws).
     draws : ndarray, shape (n_draws, K)
         Every posterior draw of ``w`` (chains stacked).
     run_weights : ndarray, shape (n_policy_runs, K)
@@ -660,9 +692,11 @@ class AirportResult:
         return pd.concat(parts, names=["behaviour", "metric"])
 
     @property
-    def diagnoses_ok(self) -> bool:
-        """Every behaviour's posterior passed :func:`pm_birl.diagnose`."""
-        return all(bool(o.diagnosis.ok) for o in self.outcomes.values())
+    def diagnoses_ok(self) -> bool | None:
+        """Every behaviour's posterior passed :func:`pm_birl.diagnose` (None: not
+        applicable, ADVI's draws)."""
+        oks = [o.diagnosis.ok for o in self.outcomes.values()]
+        return None if any(ok is None for ok in oks) else all(bool(ok) for ok in oks)
 
     def to_dict(self) -> dict[str, Any]:
         """The closed-loop figures, JSON-ready (NaN and inf become None).
@@ -778,6 +812,85 @@ def plot_normativeness(result: AirportResult, *, axes=None):
     return fig
 
 
+def plot_frames(
+    result: AirportResult, behaviour: str, *, n_frames: int = 4, run: int = 0, axes=None
+):
+    """A frame strip of one closed-loop run of a learned behaviour.
+
+    ``n_frames`` instants evenly spaced over the run: the people where they were (flow
+    members, walkers and the rest as the run recorded them, related people joined), the
+    robot's trail so far and its pose, the flow lane and the goal.
+
+    Parameters
+    ----------
+    result : AirportResult
+    behaviour : str
+        One of ``result.outcomes``.
+    n_frames : int, default 4
+        Frames, >= 1.
+    run : int, default 0
+        Which run of the posterior draws' policies (``outcomes[behaviour].runs``).
+    axes : sequence of matplotlib Axes, optional
+        ``n_frames`` of them; a new figure by default.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle as CirclePatch
+    from matplotlib.patches import Rectangle as RectanglePatch
+
+    if not isinstance(result, AirportResult):
+        raise ParameterError(f"`result` must be an AirportResult, got {type(result).__name__}")
+    if behaviour not in result.outcomes:
+        raise ParameterError(
+            f"`behaviour` must be one of {list(result.outcomes)}, got {behaviour!r}"
+        )
+    runs = result.outcomes[behaviour].runs
+    if not (isinstance(run, int) and 0 <= run < len(runs)):
+        raise ParameterError(f"`run` must be an int in [0, {len(runs) - 1}], got {run!r}")
+    if not (isinstance(n_frames, int) and n_frames >= 1):
+        raise ParameterError(f"`n_frames` must be an int >= 1, got {n_frames!r}")
+    r = runs[run]
+    scene = result.scene
+    if axes is None:
+        fig, axes = plt.subplots(1, n_frames, figsize=(3.2 * n_frames, 3.4))
+    axes = np.atleast_1d(axes)
+    fig = axes[0].figure
+    ks = np.linspace(0, len(r.times) - 1, n_frames).round().astype(int)
+    flow_members = {int(i) for f in scene.flows for i in f.members}
+    for ax, k in zip(axes, ks, strict=True):
+        for f in scene.flows:
+            x0, y0, x1, y1 = f.region.bounds
+            ax.add_patch(RectanglePatch((x0, y0), x1 - x0, y1 - y0, color="C0", alpha=0.08))
+        for ob in scene.obstacles:
+            if hasattr(ob, "radius"):
+                ax.add_patch(CirclePatch(ob.center, ob.radius, color="0.5"))
+        ax.add_patch(CirclePatch(scene.goal, scene.goal_radius, color="C2", alpha=0.4))
+        xy = r.people[k]
+        for a, b in scene.relations:
+            ax.plot(xy[[a, b], 0], xy[[a, b], 1], "--", color="C4", lw=0.8)
+        colours = ["C0" if i in flow_members else "C4" for i in range(len(xy))]
+        ax.scatter(xy[:, 0], xy[:, 1], s=14, c=colours, zorder=3)
+        ax.plot(r.poses[: k + 1, 0], r.poses[: k + 1, 1], "-", color="C3", lw=1.5)
+        x, y, th = r.poses[k]
+        ax.quiver(x, y, np.cos(th), np.sin(th), color="C3", scale=12, zorder=4)
+        ax.set_xlim(0, scene.area[0])
+        ax.set_ylim(0, scene.area[1])
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(f"t = {r.times[k] - r.times[0]:.1f} s", fontsize=8)
+    end = "reached" if r.reached else ("timed out" if r.timed_out else "stopped")
+    fig.suptitle(
+        f"{behaviour}: a closed-loop run of a posterior draw's policy ({end}, "
+        f"{r.collisions} collisions)",
+        fontsize=9,
+    )
+    return fig
+
+
 # --- running --------------------------------------------------------------------------------
 def _prior(exp: AirportExperiment, n_features: int):
     import pymc as pm
@@ -858,12 +971,11 @@ def run_airport_experiment(
 
 def _run(exp: AirportExperiment, bar, shown: bool) -> AirportResult:
     from pm_birl.diagnostics import diagnose
-    from pm_birl.experiments.behaviours import airport_weights
+    from pm_birl.experiments.behaviours import airport_scene, airport_weights
     from pm_birl.experiments.closed_loop import closed_loop_demonstrations
     from pm_birl.fitting.fit import fit as fit_model
     from pm_birl.fitting.trajectory import fit_trajectory_birl
     from pm_birl.worlds.navigation.builder import build_navigation_graph
-    from pm_birl.worlds.navigation.presets import busy_airport
     from pm_birl.worlds.navigation.timed import build_timed_graph
 
     t0 = time.perf_counter()
@@ -871,7 +983,7 @@ def _run(exp: AirportExperiment, bar, shown: bool) -> AirportResult:
     s_scene, s_graph, s_ref, *s_behaviours = np.random.SeedSequence(exp.seed).spawn(
         3 + len(AIRPORT_BEHAVIOURS)
     )
-    scene = busy_airport(rng=np.random.default_rng(s_scene), **exp.scene_kwargs())
+    scene = airport_scene(rng=np.random.default_rng(s_scene), **exp.scene_kwargs())
     nav = build_navigation_graph(
         scene, rng=np.random.default_rng(s_graph), progressbar=shown, **exp.graph_kwargs()
     )
@@ -922,6 +1034,8 @@ def _run(exp: AirportExperiment, bar, shown: bool) -> AirportResult:
         w = post.idata["posterior"]["w"].stack(sample=("chain", "draw"))
         draws = np.asarray(w.transpose("sample", ...).values, dtype=np.float64)
         pick = np.linspace(0, len(draws) - 1, exp.n_policy_runs).round().astype(np.int64)
+        if exp.posterior_method == "advi":  # a progress bar of ADVI's own is not shown
+            logger.info("%s: ADVI %d steps, %d draws", b, *exp.sampler_kwargs().values())
         bar.advance(info=f"{b}: closed-loop runs")
         t = time.perf_counter()
         runs, table = _closed_loop_runs(

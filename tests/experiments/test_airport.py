@@ -44,7 +44,9 @@ def test_defaults_and_round_trip():
         ({"n_people": 30, "n_flow": 4}, r"`n_people` = 30 sets every count.*n_flow"),
         ({"jacobian": 1}, r"`jacobian` must be true or false"),
         ({"n_policy_runs": 9, "draws": 2, "chains": 4}, r"`n_policy_runs` = 9 exceeds the 8"),
-        ({"posterior_method": "map"}, r"`posterior_method` must be one of \['nuts'\]"),
+        ({"posterior_method": "map"}, r"`posterior_method` must be one of \['nuts', 'advi'\]"),
+        ({"posterior_method": "advi", "tune": 10}, r"`tune` = 10 does not apply to .*advi"),
+        ({"advi_steps": 10}, r"`advi_steps` = 10 does not apply to .*nuts"),
         ({"wobble": 1}, r"AirportExperiment has no setting `wobble`"),
     ],
 )
@@ -121,3 +123,116 @@ def test_metric_distances_scale_by_spread_and_skip_constant_metrics():
     assert metric_distances({"a": float("nan"), "b": 0, "c": 0}, refs)["y"] == float("inf")
     with pytest.raises(ParameterError, match="no metric differs"):
         metric_distances({"b": 1.0}, refs[["b"]])
+
+
+# --- a tiny airport, end to end through the command line -------------------------------------
+TINY = """
+[world]
+kind = "airport"
+seed = 0
+max_vertices = 50
+n_initial = 30
+max_rounds = 60
+n_slices = 12
+
+[scene]
+n_groups = 2
+n_flow = 2
+n_walkers = 1
+n_singles = 1
+
+[behaviour]
+names = ["rude"]
+
+[demonstrations]
+n_demonstrations = 3
+
+[model]
+likelihood = "trajectory"
+
+[fit]
+iterations = 2
+n_uniform = 2
+jacobian = true
+
+[posterior]
+method = "advi"
+advi_steps = 300
+draws = 60
+
+[closed_loop]
+n_expert_runs = 2
+n_policy_runs = 3
+
+[output]
+png = "tiny.png"
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """``pm-birl fit`` of a tiny airport card: its exit status, output, JSON and PNG."""
+    import json
+    import os
+
+    from pm_birl.cli import main
+
+    folder = tmp_path_factory.mktemp("airport")
+    card = folder / "tiny.toml"
+    card.write_text(TINY)
+    cwd = os.getcwd()
+    os.chdir(folder)
+    try:
+        import contextlib
+        import io
+
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            status = main(["fit", str(card), "--json", "tiny.json", "--no-progress"])
+    finally:
+        os.chdir(cwd)
+    data = json.loads((folder / "tiny.json").read_text()) if status == 0 else None
+    return status, out.getvalue(), data, folder
+
+
+def test_tiny_card_writes_the_closed_loop_figures(tiny_run):
+    from pm_birl.experiments.crowd_metrics import CLOSED_LOOP_METRIC_NAMES
+
+    status, out, data, folder = tiny_run
+    assert status == 0, out
+    assert (folder / "tiny.png").stat().st_size > 1000
+    assert set(data["references"]) == set(COMPARED)
+    assert list(data["behaviours"]) == ["rude"]
+    rude = data["behaviours"]["rude"]
+    assert rude["n_runs"] == 3
+    assert 0.0 <= rude["success_rate"] <= 1.0
+    assert set(rude["metrics"]) == set(CLOSED_LOOP_METRIC_NAMES)
+    for m, row in rude["metrics"].items():
+        assert set(row) == {"median", "lower", "upper", "n_defined"}, m
+        if row["median"] is not None:
+            assert row["lower"] <= row["median"] <= row["upper"], m
+    assert list(rude["weights"]) == data["feature_names"]
+    for f, row in rude["weights"].items():
+        assert row["lower"] <= row["median"] <= row["upper"] <= 0.0, f  # the cost prior
+        assert row["covered"] == (row["lower"] <= row["true"] <= row["upper"]), f
+    assert -1.0 <= rude["cosine"]["lower"] <= rude["cosine"]["upper"] <= 1.0
+    assert set(rude["distances"]) == set(COMPARED)
+    assert rude["matched"] == (
+        rude["closest"] == "rude"
+        and all(d > rude["distances"]["rude"] for b, d in rude["distances"].items() if b != "rude")
+    )
+    assert rude["diagnosis"]["ok"] is None  # ADVI: not applicable (no chains)
+    assert data["diagnoses_ok"] is None
+    assert data["graph"]["n_timed_states"] == 12 * data["graph"]["n_vertices"]
+    # the report: the weights with intervals, the closed loop, the diagnosis
+    for text in ("== rude ==", "Weights (generating", "Closed loop (3 runs", "Diagnosis"):
+        assert text in out
+
+
+def test_bad_input_is_refused_before_any_work():
+    from pm_birl.experiments.airport import run_airport_experiment
+
+    with pytest.raises(ParameterError, match="`exp` must be an AirportExperiment"):
+        run_airport_experiment({"behaviours": ["rude"]})
+    with pytest.raises(ParameterError, match="`progressbar`"):
+        run_airport_experiment(AirportExperiment(), progressbar="yes")
