@@ -27,7 +27,9 @@ in the state. From a :class:`~pm_birl.worlds.navigation.graph.NavigationGraph` w
   Measured on ``presets.airport(rng=0)``'s 150-vertex graph in closed loop: with 1 s
   waits the polite robot waited 14 times and arrived after 38.6 s, on a 110-vertex graph
   it waited 28 times and timed out at 47 s, merge waited 47 times and timed out; with
-  waits of the median duration polite arrived after 28.7-29.3 s, merge after 30 s.
+  waits of the median duration (4 s) polite arrived after 28.7-29.3 s and merge after
+  23 s on the 150-vertex graph, merge after 30 s on the 110-vertex one, where polite
+  still timed out on one seed of two (three waits for a gap in the flow at the goal).
 * The last slice ``K - 1`` is the scene frozen at its time (a static copy,
   ``scene.at_time(t_{K-1})`` without its crowd): its controllers stay in the last slice,
   so a robot that has not arrived by then keeps paying the costs of driving (there is no
