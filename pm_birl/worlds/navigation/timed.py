@@ -65,7 +65,13 @@ of the slices after the window for one reward (solved once), re-scores the reach
 controllers of the window and solves the window by backward induction (exact: every
 transition but those of the last slice goes to a later slice; the last slice is solved by
 policy iteration when the window reaches it). ``benchmarks/bench_closed_loop.py``
-measures it.
+measures it: on 150-vertex graphs of airports with 30 moving people (``presets.airport``
+with 30 people and ``presets.busy_airport(n_people=30)``), at a load of 4-5 on 2 cores,
+a replan takes 23-25 ms (median) with a 4 s window, 36 ms (28 Hz) with 6 s and 50-53 ms
+(19 Hz) with 8 s; about 15 ms of it is the prediction, the rest mostly the re-scoring of
+150-900 controllers, the solve under 1 ms. The default window is 6 s: the next one or two
+controllers (median 4 s) and the people who will be near them, at three times the 10 Hz
+target.
 
 Choosing the slice width and the number of slices
 -------------------------------------------------
