@@ -8,7 +8,14 @@ import pytest
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.planning import optimal_policy, optimal_q, policy_iteration
 from pm_birl.worlds.graph import ControllerGraph
-from pm_birl.worlds.navigation import People, Scene, SocialForceModel, build_navigation_graph
+from pm_birl.worlds.navigation import (
+    NavigationGraph,
+    People,
+    Scene,
+    SocialForceModel,
+    build_navigation_graph,
+    presets,
+)
 from pm_birl.worlds.navigation.timed import (
     Replanner,
     TimedGraph,
@@ -224,7 +231,6 @@ def _crowd_reference(scene, step, n_steps):
 
 @pytest.mark.parametrize("which", ["airport", "corridor"])
 def test_predict_crowd_is_the_scenes_crowd_model(which):
-    from pm_birl.worlds.navigation import presets
     from pm_birl.worlds.navigation.crowd import headings_of
 
     scene = presets.airport(rng=3) if which == "airport" else presets.corridor(rng=1)
@@ -341,3 +347,27 @@ def test_rescoring_bad_input(walker):
         predict_crowd(timed.scene, p.positions, p.velocities, time=0, duration=1, headings=[1, 2])
     with pytest.raises(WorldError, match="duration"):
         predict_crowd(timed.scene, p.positions, p.velocities, time=0, duration=-1)
+
+
+def test_a_duration_feature_of_the_builder_is_kept():
+    scene = _walker_scene()
+    nav = build_navigation_graph(
+        scene, rng=0, max_vertices=50, n_initial=40, time_feature="duration", progressbar=False
+    )
+    timed = build_timed_graph(nav, n_slices=6)
+    assert timed.feature_names == (*scene.feature_names, "duration")
+    S, f = nav.n_states, timed.features
+    mask = nav.mdp.action_mask
+    for k in (0, 5):
+        got = f[k * S : (k + 1) * S, : nav.n_actions, -1]
+        np.testing.assert_allclose(got[mask], nav.durations[mask])
+    live = ~nav.mdp.terminal
+    np.testing.assert_allclose(f[:S, timed.wait_action, -1][live], timed.wait_slices)
+    p = scene.people
+    g = timed.rescored(p.positions + 1.0, p.velocities, time=0.0)
+    np.testing.assert_array_equal(g[..., -1], f[..., -1])
+    # a graph whose features are not its scene's
+    other = NavigationGraph(nav.world, scene=presets.lobby(rng=0), start_vertex=0,
+                            goal_vertex=1, dt=0.1)  # fmt: skip
+    with pytest.raises(WorldError, match="features"):
+        build_timed_graph(other)
