@@ -349,7 +349,10 @@ class Scene:
         jump = np.sum((b - a) ** 2, axis=-1, keepdims=True) > _JUMP**2
         pos = np.where(jump, np.where(frac < 0.5, a, b), (1 - frac) * a + frac * b)
         vel = (1 - frac) * vel_g[lo] + frac * vel_g[lo + 1]
-        return pos, head_g[lo], np.hypot(vel[..., 0], vel[..., 1])
+        # headings do not interpolate (they wrap): the nearest grid instant's, so that an
+        # offset a rounding error short of a grid instant (5.9999 steps) takes that instant
+        nearest = lo + (frac[:, 0, 0] >= 0.5)
+        return pos, head_g[nearest], np.hypot(vel[..., 0], vel[..., 1])
 
     def at_time(self, t: float) -> Scene:
         """The scene at absolute time ``t`` (s).

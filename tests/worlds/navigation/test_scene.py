@@ -215,6 +215,22 @@ def test_moving_scene_people_walk_and_features_follow_them():
     assert phi_static[d] == 0.0
 
 
+def test_moving_scene_heading_at_a_grid_instant_despite_rounding():
+    # two walkers meet head on and turn away from each other, so headings change from one
+    # crowd-grid instant to the next; an offset a rounding error short of an instant must
+    # give that instant's headings, not the previous one's
+    people = People([[3.0, 5.0], [7.0, 5.05]], [0.0, np.pi], [1.0, 1.0])
+    s = Scene((10, 10), [1, 1, 0], [9, 9], people=people, crowd=SocialForceModel())
+    step = s.crowd.dt
+    ks = np.arange(1, 80)
+    _, exact, _ = s._people_at(ks * step)
+    _, before, _ = s._people_at(ks * step * (1 - 1e-12))
+    _, previous, _ = s._people_at((ks - 1) * step)
+    turning = np.abs(exact - previous).max(axis=1) > 1e-3
+    assert turning.sum() >= 5  # the test can tell the instants apart
+    np.testing.assert_array_equal(before, exact)
+
+
 def test_moving_scene_thread_safe_cache():
     from concurrent.futures import ThreadPoolExecutor
 
