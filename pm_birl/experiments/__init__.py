@@ -13,7 +13,12 @@
 * :mod:`~pm_birl.experiments.cards`: model cards (TOML) that describe an experiment;
 * :mod:`~pm_birl.experiments.closed_loop`: :func:`run_closed_loop` (a policy among moving
   people on a timed graph, replanning at each decision) and
-  :func:`closed_loop_demonstrations`.
+  :func:`closed_loop_demonstrations`;
+* :mod:`~pm_birl.experiments.crowd_metrics`: :func:`closed_loop_metrics` of a run and
+  :func:`closed_loop_summary` (median and 90% interval over runs and posterior draws);
+* :mod:`~pm_birl.experiments.costmap`: :func:`costmap` (the learned cost over a scene,
+  posterior mean and an upper quantile) and the ROS map files (:func:`write_ros_map`,
+  :func:`read_ros_map`).
 """
 
 from pm_birl.experiments.closed_loop import (
@@ -21,6 +26,8 @@ from pm_birl.experiments.closed_loop import (
     closed_loop_demonstrations,
     run_closed_loop,
 )
+from pm_birl.experiments.costmap import costmap, read_ros_map, write_ros_map
+from pm_birl.experiments.crowd_metrics import closed_loop_metrics, closed_loop_summary
 from pm_birl.experiments.gridworld import ExperimentResult, GridworldExperiment, run_experiment
 from pm_birl.experiments.navigation import (
     NavigationExperiment,
@@ -35,6 +42,11 @@ __all__ = [
     "NavigationExperiment",
     "NavigationResult",
     "closed_loop_demonstrations",
+    "closed_loop_metrics",
+    "closed_loop_summary",
+    "costmap",
+    "read_ros_map",
+    "write_ros_map",
     "run_closed_loop",
     "run_experiment",
     "run_navigation_experiment",
