@@ -97,6 +97,9 @@ AIRPORT_BEHAVIOURS: tuple[str, ...] = ("polite", "sociable", "rude", "merge", "s
 CONTRASTS: tuple[str, ...] = ("no_merge", "direct")
 #: Every behaviour whose closed-loop reference a learned policy is compared with.
 COMPARED: tuple[str, ...] = AIRPORT_BEHAVIOURS + CONTRASTS
+#: ADVI's steps by default: from the last MAP iteration, 600 Adam steps of 0.02 settle the
+#: spread (about 50 ms a step on a 60-vertex airport's 2464 timed states at load 3-4).
+ADVI_STEPS = 600
 #: How the posterior draws are made after the MAP iterations.
 POSTERIOR_METHODS: tuple[str, ...] = ("nuts", "advi")
 
@@ -145,9 +148,10 @@ class AirportExperiment(Config):
         People of :func:`~pm_birl.worlds.navigation.presets.busy_airport`: related
         groups, single people, flow members, walkers toward the goal (at most 4); None
         (default) takes the preset's own number (3, 3, 8, 3: 21 people).
-    max_vertices : int, default 150
-        Graph builder: most vertices, in ``[3, 300]``.
-    n_initial : int, default 80
+    max_vertices : int, default 60
+        Graph builder: most vertices, in ``[3, 300]``. Every gradient of the fit solves
+        the timed graph (``max_vertices`` x about 44 slices), so its cost grows with it.
+    n_initial : int, default 60
         Graph builder: uniform initial samples of the free space.
     max_rounds : int, default 200
         Graph builder: most refinement rounds.
@@ -175,10 +179,10 @@ class AirportExperiment(Config):
         MAP fits of the iterative trajectory BIRL (one generated trajectory per fit).
     n_uniform : int, default 5
         Uniform-policy trajectories generated before the first fit.
-    jacobian : bool, default False
+    jacobian : bool, default True
         Whether the MAP iterations include the prior's log-Jacobian
         (``fit_trajectory_birl(jacobian=...)``).
-    posterior_method : {"nuts", "advi"}, default "nuts"
+    posterior_method : {"nuts", "advi"}, default "advi"
         How the posterior draws are made on the trajectory model of the final generated
         set (:func:`pm_birl.fit`): NUTS, Markov chains that :func:`pm_birl.diagnose`
         checks, or ADVI (mean-field, ``advi_steps`` steps, then ``draws`` independent
@@ -189,11 +193,12 @@ class AirportExperiment(Config):
         and ``chains`` must be None). None (default) takes the method's defaults
         (:data:`~pm_birl.fitting.mcmc.NUTS_DEFAULTS`; ADVI: 1000 draws).
     advi_steps : int or None
-        ADVI's optimisation steps (``pm.fit(n=...)``), >= 1; None (default): the package's
-        :data:`~pm_birl.fitting.advi.ADVI_N` with ADVI; must be None with NUTS.
-    n_expert_runs : int, default 10
+        ADVI's optimisation steps (``pm.fit(n=...)``, Adam at
+        :data:`ADVI_LEARNING_RATE` from the last MAP iteration), >= 1; None (default):
+        :data:`ADVI_STEPS`; must be None with NUTS.
+    n_expert_runs : int, default 6
         Closed-loop runs of each compared behaviour's reference, >= 1.
-    n_policy_runs : int, default 20
+    n_policy_runs : int, default 12
         Posterior draws whose policies run closed-loop (one run each), >= 1, at most
         ``draws * chains``.
     max_time : float or None
@@ -213,8 +218,8 @@ class AirportExperiment(Config):
     n_singles: optional(integer(0), "the preset's number") = None
     n_flow: optional(integer(0), "the preset's number") = None
     n_walkers: optional(integer(0, 4), "the preset's number") = None
-    max_vertices: integer(3, 300) = 150
-    n_initial: integer(0) = 80
+    max_vertices: integer(3, 300) = 60
+    n_initial: integer(0) = 60
     max_rounds: integer(0) = 200
     connection_radius: POSITIVE = 1.8
     discount: UNIT = 0.99
@@ -227,14 +232,14 @@ class AirportExperiment(Config):
     prior_scale: POSITIVE = 2.0
     iterations: integer(1) = 10
     n_uniform: integer(1) = 5
-    jacobian: Annotated[bool, Strict(), Expect("true or false")] = False
-    posterior_method: choice(POSTERIOR_METHODS) = "nuts"
+    jacobian: Annotated[bool, Strict(), Expect("true or false")] = True
+    posterior_method: choice(POSTERIOR_METHODS) = "advi"
     draws: optional(integer(1), "the method's default") = None
     tune: optional(integer(0), "the method's default") = None
     chains: optional(integer(1), "the method's default") = None
-    advi_steps: optional(integer(1), "the package's default") = None
-    n_expert_runs: integer(1) = 10
-    n_policy_runs: integer(1) = 20
+    advi_steps: optional(integer(1), f"{ADVI_STEPS} with ADVI") = None
+    n_expert_runs: integer(1) = 6
+    n_policy_runs: integer(1) = 12
     max_time: optional(POSITIVE, "the timed graph's horizon") = None
 
     card_tables: ClassVar[dict[str, dict[str, CardKey]]] = CARD_TABLES
@@ -316,10 +321,10 @@ class AirportExperiment(Config):
         NUTS's ``draws``, ``tune``, ``chains``, or ADVI's ``n`` and ``n_draws``, the
         method's defaults where None."""
         if self.posterior_method == "advi":
-            from pm_birl.fitting.advi import ADVI_DRAWS, ADVI_N
+            from pm_birl.fitting.advi import ADVI_DRAWS
 
             return {
-                "n": ADVI_N if self.advi_steps is None else self.advi_steps,
+                "n": ADVI_STEPS if self.advi_steps is None else self.advi_steps,
                 "n_draws": ADVI_DRAWS if self.draws is None else self.draws,
             }
         from pm_birl.fitting.mcmc import NUTS_DEFAULTS as defaults
@@ -898,6 +903,31 @@ def _prior(exp: AirportExperiment, n_features: int):
     return pm.Truncated.dist(pm.Normal.dist(0.0, exp.prior_scale), upper=0.0, shape=n_features)
 
 
+#: ADVI's learning rate (Adam), started at the last MAP iteration: the mean-field fit then
+#: only has to find the spread (PyMC's default, adagrad at 1e-3 from the prior's centre,
+#: had not left the centre after 5000 steps: every weight's median -0.25).
+ADVI_LEARNING_RATE = 0.02
+
+
+def _advi_start(exp: AirportExperiment, fit) -> dict[str, Any]:
+    """ADVI's start (the last MAP, unconstrained) and optimiser; nothing for NUTS."""
+    if exp.posterior_method != "advi":
+        return {}
+    import pymc as pm
+
+    model = fit.model
+    rv = model["w"]
+    value = model.rvs_to_values[rv]
+    transform = model.rvs_to_transforms.get(rv)
+    w = np.asarray(fit.w, dtype=np.float64)
+    w = np.minimum(w, -1e-6)  # inside the cost prior's support
+    x = w if transform is None else transform.forward(w, *rv.owner.inputs).eval()
+    return {
+        "start": {value.name: np.asarray(x, dtype=np.float64)},
+        "obj_optimizer": pm.adam(learning_rate=ADVI_LEARNING_RATE),
+    }
+
+
 def _closed_loop_runs(timed, weights, n, *, rng, exp: AirportExperiment):
     """``n`` closed-loop runs of the optimal policy of ``weights`` and their metrics."""
 
@@ -1027,7 +1057,8 @@ def _run(exp: AirportExperiment, bar, shown: bool) -> AirportResult:
         post = fit_model(
             fit.model, method=exp.posterior_method,
             random_seed=int(np.random.default_rng(s_post).integers(2**31 - 1)),
-            progressbar=False, **exp.sampler_kwargs(),
+            progressbar=False, log_likelihood=False, **exp.sampler_kwargs(),
+            **_advi_start(exp, fit),
         )  # fmt: skip
         seconds["posterior"] = time.perf_counter() - t
         diagnosis = diagnose(post, var_names="w")

@@ -43,10 +43,17 @@ def test_defaults_and_round_trip():
         ({"n_slices": 1}, r"`n_slices` must be None .* or an integer >= 2"),
         ({"n_people": 30, "n_flow": 4}, r"`n_people` = 30 sets every count.*n_flow"),
         ({"jacobian": 1}, r"`jacobian` must be true or false"),
-        ({"n_policy_runs": 9, "draws": 2, "chains": 4}, r"`n_policy_runs` = 9 exceeds the 8"),
+        (
+            {"posterior_method": "nuts", "n_policy_runs": 9, "draws": 2, "chains": 4},
+            r"`n_policy_runs` = 9 exceeds the 8",
+        ),
+        ({"n_policy_runs": 9, "draws": 8}, r"`n_policy_runs` = 9 exceeds the 8"),
         ({"posterior_method": "map"}, r"`posterior_method` must be one of \['nuts', 'advi'\]"),
         ({"posterior_method": "advi", "tune": 10}, r"`tune` = 10 does not apply to .*advi"),
-        ({"advi_steps": 10}, r"`advi_steps` = 10 does not apply to .*nuts"),
+        (
+            {"posterior_method": "nuts", "advi_steps": 10},
+            r"`advi_steps` = 10 does not apply to .*nuts",
+        ),
         ({"wobble": 1}, r"AirportExperiment has no setting `wobble`"),
     ],
 )
@@ -84,9 +91,9 @@ def _card(tmp_path, text: str) -> Path:
         ("n_flow = 8", "n_flow = 1.5", r"scene\.n_flow = 1\.5 \(a float\)"),
         ("[closed_loop]", "[closed_loop]\nlaps = 2", r"unknown key closed_loop\.laps"),
         ('expert = "boltzmann"', 'expert = "optimal"', r"no expert_beta with expert"),
-        ('method = "nuts"', 'method = "advi"', r"posterior\.method = \"advi\""),
+        ('method = "advi"', 'method = "map"', r"posterior\.method = \"map\""),
         ('likelihood = "trajectory"', 'likelihood = "boltzmann"', r"model\.likelihood"),
-        ("draws = 500", "draws = 2", r"n_policy_runs.*exceeds"),
+        ("draws = 1000", "draws = 2", r"n_policy_runs.*exceeds"),
     ],
 )
 def test_bad_cards_name_the_entry(tmp_path, old, new, match):
@@ -161,7 +168,7 @@ advi_steps = 300
 draws = 60
 
 [closed_loop]
-n_expert_runs = 2
+n_expert_runs = 1
 n_policy_runs = 3
 
 [output]
