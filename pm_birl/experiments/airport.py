@@ -761,6 +761,11 @@ class AirportResult:
 #: The figure's axes: functionality (y) against two normativeness metrics (x).
 FUNCTIONALITY = "time_to_goal"
 NORMATIVENESS: tuple[str, ...] = ("personal_time", "group_crossings")
+_AXIS_LABELS = {
+    "time_to_goal": "time to goal (s)",
+    "personal_time": "time with someone in the personal zone, < 1.2 m (s)",
+    "group_crossings": "crossings of a link between people together",
+}
 
 
 def plot_normativeness(result: AirportResult, *, axes=None):
@@ -804,8 +809,8 @@ def plot_normativeness(result: AirportResult, *, axes=None):
             m = ref.medians
             ax.plot(m[xm], m[FUNCTIONALITY], "s", mfc="none", color=colours[b], ms=9,
                     label=f"{b} (expert)")  # fmt: skip
-        ax.set_xlabel(xm.replace("_", " "))
-        ax.set_ylabel(FUNCTIONALITY.replace("_", " ") + " (s)")
+        ax.set_xlabel(_AXIS_LABELS.get(xm, xm.replace("_", " ")))
+        ax.set_ylabel(_AXIS_LABELS[FUNCTIONALITY])
         ax.grid(alpha=0.3)
     np.atleast_1d(axes)[-1].legend(fontsize=7, loc="best")
     exp = result.experiment
