@@ -451,8 +451,12 @@ def _summary_table(rows):
     return summary[["median", "lower", "upper", "n_defined"]].to_dataframe()
 
 
-def _interval_dict(table) -> dict[str, dict[str, float | None]]:
-    return {str(m): {k: json_float(v) for k, v in row.items()} for m, row in table.iterrows()}
+def _interval_dict(table) -> dict[str, dict[str, float | int | None]]:
+    """Each metric's ``median``, ``lower``, ``upper`` (JSON floats) and ``n_defined`` (int)."""
+    return {
+        str(m): {k: int(v) if k == "n_defined" else json_float(v) for k, v in row.items()}
+        for m, row in table.iterrows()
+    }
 
 
 # --- results --------------------------------------------------------------------------------

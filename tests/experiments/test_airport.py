@@ -216,6 +216,7 @@ def test_tiny_card_writes_the_closed_loop_figures(tiny_run):
     assert set(rude["metrics"]) == set(CLOSED_LOOP_METRIC_NAMES)
     for m, row in rude["metrics"].items():
         assert set(row) == {"median", "lower", "upper", "n_defined"}, m
+        assert isinstance(row["n_defined"], int) and 0 <= row["n_defined"] <= 3, m
         if row["median"] is not None:
             assert row["lower"] <= row["median"] <= row["upper"], m
     assert list(rude["weights"]) == data["feature_names"]
