@@ -10,8 +10,8 @@ diagnosis and the seconds; then per behaviour the targets (own expert matched be
 of 5 seeds, >= 95% closed-loop success, median cosine >= 0.9) and each seed's card wall
 time against 10 minutes, with the load average (2 shared cores: read times with it).
 
-``--narrowing`` instead fits ``polite`` (social-disturbance cost 1.35) with more
-demonstrations and in denser scenes and prints the width of the 90% interval of the
+``--narrowing [--first-setting K]`` instead fits ``polite`` (social-disturbance cost 1.35)
+with more demonstrations and in sparser and denser scenes and prints the width of the 90% interval of the
 ``social`` weight (and its coverage of the generating one), the table of
 ``docs/behaviours.md`` ("Airport").
 
@@ -100,10 +100,10 @@ def narrowing(args) -> None:
         ("default", {}),
         ("2x demonstrations", {"n_demonstrations": 2 * exp0.n_demonstrations}),
         ("4x demonstrations", {"n_demonstrations": 4 * exp0.n_demonstrations}),
-        ("sparser (14 people)", {"n_people": 14}),
+        ("sparser (18 people)", {"n_people": 18}),
         ("denser (30 people)", {"n_people": 30}),
     ]
-    for name, change in settings:
+    for name, change in settings[args.first_setting :]:
         if "n_people" in change:  # n_people replaces the four counts
             change = change | dict.fromkeys(("n_groups", "n_singles", "n_flow", "n_walkers"))
         widths = []
@@ -135,6 +135,9 @@ def main() -> None:
     parser.add_argument("--card", type=Path, default=ROOT / "models" / "airport.toml")
     parser.add_argument(
         "--narrowing", action="store_true", help="the social cost's interval table instead"
+    )
+    parser.add_argument(
+        "--first-setting", type=int, default=0, help="--narrowing: skip the settings before"
     )
     args = parser.parse_args()
     print(f"behaviours {AIRPORT_BEHAVIOURS}; load average {_load()}")
