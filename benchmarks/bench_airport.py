@@ -11,8 +11,8 @@ of 5 seeds, >= 95% closed-loop success, median cosine >= 0.9) and each seed's ca
 time against 10 minutes, with the load average (2 shared cores: read times with it).
 
 ``--narrowing [--first-setting K]`` instead fits ``polite`` (social-disturbance cost 1.35)
-with more demonstrations and in sparser and denser scenes and prints the width of the 90% interval of the
-``social`` weight (and its coverage of the generating one), the table of
+with more demonstrations and in sparser and denser scenes and prints the width of the 90%
+interval of the ``social`` weight (and its coverage of the generating one), the table of
 ``docs/behaviours.md`` ("Airport").
 
 No timing is asserted anywhere: this prints.
