@@ -1,24 +1,12 @@
 """PyTensor Ops over the controller-graph planner."""
 
-from pm_birl.ops.boltzmann_loglik import (
-    BoltzmannLoglik,
-    BoltzmannLoglikGrad,
-    DemonstrationCheck,
-    boltzmann_loglik,
-    checked_demonstrations,
-)
 from pm_birl.ops.optimal_q import MDPTensors, OptimalQ, mdp_tensors, optimal_q, optimal_q_and_psi
 from pm_birl.ops.policy_cache import cache_stats, clear_cache
 
 __all__ = [
-    "BoltzmannLoglik",
-    "BoltzmannLoglikGrad",
-    "DemonstrationCheck",
     "MDPTensors",
     "OptimalQ",
-    "boltzmann_loglik",
     "cache_stats",
-    "checked_demonstrations",
     "clear_cache",
     "mdp_tensors",
     "optimal_q",

@@ -257,32 +257,6 @@ def test_log_likelihood_group_and_loo(fitted):
     assert res.n_data_points == len(demos)
 
 
-def test_log_likelihood_equals_the_log_softmax_graph_it_replaces(fitted):
-    """The per-demo values of the fused Op equal the former graph's (a masked log-softmax of
-    the (S, A) table, gathered at the pairs) to 1e-10 (1e-13 absolute where the log-softmax's
-    log of a sum near 1 keeps no more)."""
-    import pytensor.tensor as pt
-
-    from pm_birl.likelihoods.boltzmann import _normalised_logp, action_log_probs
-    from pm_birl.ops import optimal_q
-
-    world, demos, model, idata, _ = fitted
-    w = pt.vector("w")
-    Q = optimal_q(w, world)
-    log_p = action_log_probs(2.0 * Q, world.action_mask)[demos.states]
-    old = pytensor.function([w], _normalised_logp(pt.as_tensor(demos.actions), log_p))
-    new = model.compile_fn(
-        model.logp(vars=model.observed_RVs, sum=False)[0], inputs=model.value_vars
-    )
-    draws = idata["posterior"]["w"].values.reshape(-1, 4)[::37]
-    far = [np.array([40.0, -60.0, 25.0, 0.0]), np.zeros(4)]  # underflowing pairs; a tie
-    for x in [*draws, *far]:
-        expected = old(x)
-        got = new({"w": x})
-        assert got.shape == (len(demos),)
-        np.testing.assert_allclose(got, expected, rtol=1e-10, atol=1e-13)
-
-
 def _check_actions(actions, world, demos):
     actions = np.asarray(actions)
     assert np.issubdtype(actions.dtype, np.integer)
