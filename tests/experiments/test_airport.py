@@ -244,3 +244,33 @@ def test_bad_input_is_refused_before_any_work():
         run_airport_experiment({"behaviours": ["rude"]})
     with pytest.raises(ParameterError, match="`progressbar`"):
         run_airport_experiment(AirportExperiment(), progressbar="yes")
+
+
+# --- recovery over seeds (slow: about 4 min a seed on 2 cores) -------------------------------
+@pytest.mark.slow
+def test_airport_card_over_five_seeds():
+    """The measured floor of ``models/airport.toml`` over seeds 0-4 (docs/behaviours.md,
+    "Airport"): the weights of polite and merge are recovered in direction (median cosine
+    of the posterior mean), every posterior-predictive interval is ordered, and a rerun of
+    a seed gives the same figures. The issue's targets (own expert nearest on 4 of 5,
+    95% success, median cosine 0.9 for all five) are not met there: see the docs."""
+    import numpy as np
+
+    from pm_birl.experiments.airport import run_airport_experiment
+
+    card = load_card(ROOT / "models" / "airport.toml")
+    cosines: dict[str, list[float]] = {b: [] for b in card.behaviours}
+    for seed in range(5):
+        result = run_airport_experiment(card.replace(seed=seed), progressbar=False)
+        for b, o in result.outcomes.items():
+            cosines[b].append(o.cosine)
+            s = o.summary.dropna()
+            assert (s["lower"] <= s["median"]).all() and (s["median"] <= s["upper"]).all(), b
+        if seed == 0:
+            again = run_airport_experiment(card.replace(seed=0, behaviours=["merge"]))
+            assert (
+                again.outcomes["merge"].to_dict()["metrics"]
+                == (result.outcomes["merge"].to_dict()["metrics"])
+            )
+    assert np.median(cosines["polite"]) >= 0.75, cosines["polite"]
+    assert np.median(cosines["merge"]) >= 0.9, cosines["merge"]
