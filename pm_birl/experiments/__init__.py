@@ -16,11 +16,15 @@
   :func:`closed_loop_demonstrations`;
 * :mod:`~pm_birl.experiments.crowd_metrics`: :func:`closed_loop_metrics` of a run and
   :func:`closed_loop_summary` (median and 90% interval over runs and posterior draws);
+* :mod:`~pm_birl.experiments.airport`: :class:`AirportExperiment` and
+  :func:`run_airport_experiment` (the five behaviours learned in the moving busy airport,
+  their posterior draws' policies run closed-loop), :class:`AirportResult`;
 * :mod:`~pm_birl.experiments.costmap`: :func:`costmap` (the learned cost over a scene,
   posterior mean and an upper quantile) and the ROS map files (:func:`write_ros_map`,
   :func:`read_ros_map`).
 """
 
+from pm_birl.experiments.airport import AirportExperiment, AirportResult, run_airport_experiment
 from pm_birl.experiments.closed_loop import (
     ClosedLoopRun,
     closed_loop_demonstrations,
@@ -36,6 +40,8 @@ from pm_birl.experiments.navigation import (
 )
 
 __all__ = [
+    "AirportExperiment",
+    "AirportResult",
     "ClosedLoopRun",
     "ExperimentResult",
     "GridworldExperiment",
@@ -47,6 +53,7 @@ __all__ = [
     "costmap",
     "read_ros_map",
     "write_ros_map",
+    "run_airport_experiment",
     "run_closed_loop",
     "run_experiment",
     "run_navigation_experiment",
