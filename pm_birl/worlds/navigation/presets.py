@@ -520,7 +520,7 @@ def busy_airport(
     n_flow: int | None = None,
     n_walkers: int | None = None,
     n_people: int | None = None,
-    walking_groups: int = 1,
+    walking_groups: int | None = None,
     crossing_group: bool = True,
     flow_speed: float = 0.9,
     walker_speed: float = 0.4,
@@ -561,8 +561,10 @@ def busy_airport(
     n_people : int, optional
         The total number of people, split by :func:`airport_counts`; then none of the
         four counts may be given.
-    walking_groups : int, default 1
-        How many of the groups (the last ones, never the crossing group) walk.
+    walking_groups : int, optional
+        How many of the groups (the last ones, never the crossing group) walk; by default
+        one where a group other than the crossing group exists, else none (so that every
+        ``n_people`` >= 2 gives a scene).
     crossing_group : bool, default True
     flow_speed : float, default 0.9
         m/s, >= 0.
@@ -611,8 +613,10 @@ def busy_airport(
     for name, flag in (("moving", moving), ("crossing_group", crossing_group)):
         if not isinstance(flag, bool):
             raise WorldError(f"`{name}` must be True or False, got {flag!r}")
-    walking_groups = check_int("walking_groups", walking_groups, lower=0, error=WorldError)
     can_walk = counts["n_groups"] - int(crossing_group and counts["n_groups"] > 0)
+    if walking_groups is None:
+        walking_groups = min(1, can_walk)
+    walking_groups = check_int("walking_groups", walking_groups, lower=0, error=WorldError)
     if walking_groups > can_walk:
         raise WorldError(
             f"`walking_groups` = {walking_groups} exceeds the {can_walk} groups that can walk "

@@ -214,6 +214,17 @@ def test_busy_airport_moves_and_scales_to_thirty_people():
     assert len(few.people) == 0
 
 
+@pytest.mark.parametrize("n_people", [2, 7, 14, 18, 21, 30])
+def test_busy_airport_every_total_gives_a_scene(n_people):
+    # the default walking group is one the counts can make: 14 people have only the
+    # crossing group, which stands (it raised "walking_groups = 1 exceeds" before)
+    s = busy_airport(rng=0, n_people=n_people)
+    assert len(s.people) == n_people
+    walking = s.people.speeds[: 2 * airport_counts(n_people)["n_groups"]] > 0
+    if airport_counts(n_people)["n_groups"] <= 1:
+        assert not walking.any()
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
@@ -221,7 +232,8 @@ def test_busy_airport_moves_and_scales_to_thirty_people():
         ({"n_groups": -1}, "`n_groups` must be"),
         ({"n_people": 30, "n_flow": 3}, r"sets every count, so \['n_flow'\]"),
         ({"n_people": 1}, "`n_people` must be"),
-        ({"n_groups": 1}, "`walking_groups` = 1 exceeds the 0 groups"),
+        ({"n_groups": 1, "walking_groups": 1}, "`walking_groups` = 1 exceeds the 0 groups"),
+        ({"walking_groups": -1}, "`walking_groups` must be"),
         ({"walker_speed": 0.0}, "`walker_speed` must be a finite number > 0"),
         ({"flow_speed": -1.0}, "`flow_speed` must be"),
         ({"moving": "yes"}, "`moving` must be True or False"),
