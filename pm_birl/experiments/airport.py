@@ -55,6 +55,7 @@ from pydantic import Field, Strict, field_validator, model_validator
 
 from pm_birl._progress import progress_bar, resolve
 from pm_birl.errors import ParameterError
+from pm_birl.experiments.behaviour_metrics import metric_distances as behaviour_metric_distances
 from pm_birl.experiments.behaviours import DEFAULT_TIME_COST
 from pm_birl.experiments.crowd_metrics import CLOSED_LOOP_METRIC_NAMES
 from pm_birl.experiments.results import json_float, write_png
@@ -408,27 +409,7 @@ def metric_distances(metrics: Mapping[str, float], references) -> dict[str, floa
     ParameterError
         With fewer than two references, or when no metric separates them.
     """
-    if len(references) < 2:
-        raise ParameterError(f"`references` must hold at least two rows, got {len(references)}")
-    names = list(references.columns)
-    E = references.to_numpy(dtype=np.float64)
-    finite = np.isfinite(E).all(axis=0)
-    spread = np.zeros(E.shape[1])
-    spread[finite] = E[:, finite].max(axis=0) - E[:, finite].min(axis=0)
-    use = finite & (spread > 0)
-    if not use.any():
-        raise ParameterError(
-            f"no metric differs between the references {list(references.index)}: their "
-            "metrics are identical, so no distance can tell them apart"
-        )
-    x = np.array([float(metrics[m]) for m in names])[use]
-    out = {}
-    for name, e in zip(references.index, E[:, use], strict=True):
-        if not np.isfinite(x).all():
-            out[str(name)] = math.inf
-        else:
-            out[str(name)] = float(np.sqrt(np.mean(((x - e) / spread[use]) ** 2)))
-    return out
+    return behaviour_metric_distances(metrics, references, names=list(references.columns))
 
 
 #: The metrics of the distance between behaviours: every closed-loop metric but the

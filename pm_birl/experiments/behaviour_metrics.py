@@ -46,7 +46,7 @@ an infinite distance.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -338,7 +338,9 @@ def undefined_notes(table) -> list[str]:
     return out
 
 
-def metric_distances(metrics: Mapping[str, float], experts) -> dict[str, float]:
+def metric_distances(
+    metrics: Mapping[str, float], experts, *, names: Sequence[str] | None = None
+) -> dict[str, float]:
     """Distance of one metric vector to each expert's (see the module docstring).
 
     Parameters
@@ -346,8 +348,12 @@ def metric_distances(metrics: Mapping[str, float], experts) -> dict[str, float]:
     metrics : mapping of str to float
         The compared policy's metrics (:data:`METRIC_NAMES`).
     experts : pandas.DataFrame
-        One row per expert (index: behaviour name), columns :data:`METRIC_NAMES`; at
-        least two rows.
+        One row per expert (index: behaviour name), columns :data:`METRIC_NAMES` (or
+        ``names``); at least two rows.
+    names : sequence of str, optional
+        The metrics compared (columns of ``experts``, keys of ``metrics``);
+        :data:`METRIC_NAMES` by default (the closed-loop distance of
+        :mod:`pm_birl.experiments.airport` passes its own).
 
     Returns
     -------
@@ -363,7 +369,8 @@ def metric_distances(metrics: Mapping[str, float], experts) -> dict[str, float]:
     """
     if len(experts) < 2:
         raise ParameterError(f"`experts` must hold at least two rows, got {len(experts)}")
-    E = experts[list(METRIC_NAMES)].to_numpy(dtype=np.float64)
+    names = list(METRIC_NAMES if names is None else names)
+    E = experts[names].to_numpy(dtype=np.float64)
     finite = np.isfinite(E).all(axis=0)
     spread = np.zeros(E.shape[1])
     spread[finite] = E[:, finite].max(axis=0) - E[:, finite].min(axis=0)
@@ -373,7 +380,7 @@ def metric_distances(metrics: Mapping[str, float], experts) -> dict[str, float]:
             f"no behaviour metric differs between the experts {list(experts.index)}: their "
             "metrics are identical, so no distance can tell them apart"
         )
-    x = np.array([float(metrics[m]) for m in METRIC_NAMES])[use]
+    x = np.array([float(metrics[m]) for m in names])[use]
     out = {}
     for name, e in zip(experts.index, E[:, use], strict=True):
         if not np.isfinite(x).all():

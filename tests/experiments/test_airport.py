@@ -128,7 +128,7 @@ def test_metric_distances_scale_by_spread_and_skip_constant_metrics():
     d = metric_distances({"a": 2.0, "b": 7.0, "c": 0.0}, refs)
     assert d == pytest.approx({"x": 0.5, "y": 0.0, "z": 0.5})
     assert metric_distances({"a": float("nan"), "b": 0, "c": 0}, refs)["y"] == float("inf")
-    with pytest.raises(ParameterError, match="no metric differs"):
+    with pytest.raises(ParameterError, match="metric differs between"):
         metric_distances({"b": 1.0}, refs[["b"]])
 
 
