@@ -64,12 +64,10 @@ from pm_birl.experiments.schema import (
     POSITIVE,
     UNIT,
     CardKey,
-    CardValueError,
-    Config,
     Expect,
+    ExpertCardConfig,
     choice,
     integer,
-    not_allowed,
     optional,
     same_names,
 )
@@ -131,7 +129,7 @@ CARD_TABLES: dict[str, dict[str, CardKey]] = {
 
 
 # --- the experiment ------------------------------------------------------------------------
-class AirportExperiment(Config):
+class AirportExperiment(ExpertCardConfig):
     """Every setting of the busy-airport experiment, validated on construction.
 
     Parameters
@@ -338,27 +336,6 @@ class AirportExperiment(Config):
     def to_dict(self) -> dict[str, Any]:
         """Every field, JSON-ready (tuples as lists); ``AirportExperiment(**d)`` rebuilds it."""
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self.settings().items()}
-
-    @classmethod
-    def _card_settings(cls, kwargs: dict[str, Any], tables) -> dict[str, Any]:
-        """``demonstrations.expert = "optimal"`` is the expert without ``expert_beta``."""
-        demo = tables.get("demonstrations", {})
-        if demo.get("expert") == "optimal":
-            if "expert_beta" in demo:
-                raise CardValueError(
-                    not_allowed(
-                        "demonstrations.expert_beta", demo["expert_beta"],
-                        'no expert_beta with expert = "optimal" (the optimal expert has none)',
-                    )
-                )  # fmt: skip
-            kwargs["expert_beta"] = None
-        return kwargs
-
-    def to_tables(self) -> dict[str, dict[str, Any]]:
-        """The card tables (:meth:`Config.to_tables`); the optimal expert says so."""
-        tables = super().to_tables()
-        tables["demonstrations"]["expert"] = "boltzmann" if self.expert_beta else "optimal"
-        return tables
 
 
 # --- figures of runs -------------------------------------------------------------------------

@@ -63,12 +63,10 @@ from pm_birl.experiments.schema import (
     POSITIVE,
     UNIT,
     CardKey,
-    CardValueError,
-    Config,
     Expect,
+    ExpertCardConfig,
     choice,
     integer,
-    not_allowed,
     optional,
     same_names,
 )
@@ -119,7 +117,7 @@ CARD_TABLES: dict[str, dict[str, CardKey]] = {
 
 
 # --- the experiment ------------------------------------------------------------------------
-class NavigationExperiment(Config):
+class NavigationExperiment(ExpertCardConfig):
     """Every setting of a navigation-behaviour experiment, validated on construction.
 
     Parameters
@@ -288,27 +286,6 @@ class NavigationExperiment(Config):
     def to_dict(self) -> dict[str, Any]:
         """Every field, JSON-ready; ``NavigationExperiment(**d)`` rebuilds it."""
         return self.settings()
-
-    @classmethod
-    def _card_settings(cls, kwargs: dict[str, Any], tables) -> dict[str, Any]:
-        """``demonstrations.expert = "optimal"`` is the expert without ``expert_beta``."""
-        demo = tables.get("demonstrations", {})
-        if demo.get("expert") == "optimal":
-            if "expert_beta" in demo:
-                raise CardValueError(
-                    not_allowed(
-                        "demonstrations.expert_beta", demo["expert_beta"],
-                        'no expert_beta with expert = "optimal" (the optimal expert has none)',
-                    )
-                )  # fmt: skip
-            kwargs["expert_beta"] = None
-        return kwargs
-
-    def to_tables(self) -> dict[str, dict[str, Any]]:
-        """The card tables (:meth:`Config.to_tables`); the optimal expert says so."""
-        tables = super().to_tables()
-        tables["demonstrations"]["expert"] = "boltzmann" if self.expert_beta else "optimal"
-        return tables
 
 
 # --- running ---------------------------------------------------------------------------

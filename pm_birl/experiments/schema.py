@@ -40,6 +40,7 @@ from pm_birl.errors import CardError, ParameterError, PMBirlError
 
 __all__ = [
     "Config",
+    "ExpertCardConfig",
     "Expect",
     "integer",
     "number",
@@ -447,3 +448,33 @@ class Config(BaseModel):
                             list(value) if isinstance(value, tuple) else value
                         )
         return out
+
+
+class ExpertCardConfig(Config):
+    """A :class:`Config` whose card names its expert: ``[demonstrations] expert`` is
+    ``"boltzmann"`` (with ``expert_beta``) or ``"optimal"`` (without), as the navigation
+    and airport experiments' cards write it. Subclasses declare the field
+    ``expert_beta`` (None for the optimal expert) and map ``demonstrations.expert`` to
+    the choice ``("boltzmann", "optimal")`` in their card tables.
+    """
+
+    @classmethod
+    def _card_settings(cls, kwargs: dict[str, Any], tables: Mapping[str, Any]) -> dict:
+        """``demonstrations.expert = "optimal"`` is the expert without ``expert_beta``."""
+        demo = tables.get("demonstrations", {})
+        if demo.get("expert") == "optimal":
+            if "expert_beta" in demo:
+                raise CardValueError(
+                    not_allowed(
+                        "demonstrations.expert_beta", demo["expert_beta"],
+                        'no expert_beta with expert = "optimal" (the optimal expert has none)',
+                    )
+                )  # fmt: skip
+            kwargs["expert_beta"] = None
+        return kwargs
+
+    def to_tables(self) -> dict[str, dict[str, Any]]:
+        """The card tables (:meth:`Config.to_tables`); the optimal expert says so."""
+        tables = super().to_tables()
+        tables["demonstrations"]["expert"] = "boltzmann" if self.expert_beta else "optimal"
+        return tables
