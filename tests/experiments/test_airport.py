@@ -212,7 +212,8 @@ def test_tiny_card_writes_the_closed_loop_figures(tiny_run):
     assert list(data["behaviours"]) == ["rude"]
     rude = data["behaviours"]["rude"]
     assert rude["n_runs"] == 3
-    assert 0.0 <= rude["success_rate"] <= 1.0
+    # the share of the 3 runs that succeeded: a whole number of runs
+    assert rude["success_rate"] * 3 == pytest.approx(round(rude["success_rate"] * 3))
     assert set(rude["metrics"]) == set(CLOSED_LOOP_METRIC_NAMES)
     for m, row in rude["metrics"].items():
         assert set(row) == {"median", "lower", "upper", "n_defined"}, m
@@ -223,7 +224,8 @@ def test_tiny_card_writes_the_closed_loop_figures(tiny_run):
     for f, row in rude["weights"].items():
         assert row["lower"] <= row["median"] <= row["upper"] <= 0.0, f  # the cost prior
         assert row["covered"] == (row["lower"] <= row["true"] <= row["upper"]), f
-    assert -1.0 <= rude["cosine"]["lower"] <= rude["cosine"]["upper"] <= 1.0
+    cos = rude["cosine"]
+    assert cos["lower"] <= cos["median"] <= cos["upper"]
     assert set(rude["distances"]) == set(COMPARED)
     assert rude["matched"] == (
         rude["closest"] == "rude"

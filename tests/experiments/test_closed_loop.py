@@ -180,10 +180,7 @@ def test_fit_trajectory_birl_on_closed_loop_demonstrations():
 
 
 def test_busy_airport_runs():
-    busy = pytest.importorskip("pm_birl.worlds.navigation.presets").__dict__.get("busy_airport")
-    if busy is None:
-        pytest.skip("presets.busy_airport is not there")
-    scene = busy(rng=0)
+    scene = presets.busy_airport(rng=0)
     nav = build_navigation_graph(scene, rng=0, n_initial=40, max_vertices=70, progressbar=False)
     timed = build_timed_graph(nav)
     w = np.zeros(len(timed.feature_names))
