@@ -449,6 +449,32 @@ def trajectory_small():
     return world, expert, generated, model
 
 
+def test_boltzmann_kernel_counts_repeated_pairs_once():
+    """The walk's Boltzmann log-likelihood over distinct pairs and their counts equals the
+    per-pair sum, with pairs repeated many times, in any order."""
+    world = pm_birl.GridWorld(size=4, n_features=3, slip=0.1, seed=0)
+    mdp = world.mdp
+    demos = pm_birl.demonstrate(world, [1.0, -0.5, 0.3], n_trajectories=40, horizon=12, rng=2)
+    s, a = np.asarray(demos.states), np.asarray(demos.actions)
+    order = np.random.default_rng(0).permutation(s.size)
+    s, a = s[order], a[order]
+    index, value = pwk.boltzmann_data(s, a, mdp.n_actions)
+    flat = index[0] * mdp.n_actions + index[1]
+    assert np.all(np.diff(flat) > 0)  # distinct, sorted by state then action
+    assert value.sum() == s.size and value.shape[1] < s.size
+    code = pwk.LIKELIHOOD_CODES["boltzmann"]
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        w = rng.normal(scale=2.0, size=3)
+        beta = float(rng.uniform(0.2, 8.0))
+        Q = pm_birl.optimal_q(mdp, w)
+        z = np.where(mdp.action_mask, beta * Q, -np.inf)
+        logp = z - np.logaddexp.reduce(z, axis=1, keepdims=True)
+        ref = logp[s, a].sum()
+        ours = pwk.log_likelihood(code, Q, beta, index, value, mdp.action_mask)
+        assert ours == pytest.approx(ref, rel=1e-12, abs=1e-9)
+
+
 def test_trajectory_kernel_matches_the_numpy_likelihood(trajectory_small):
     from pm_birl.likelihoods.trajectory import trajectory_counts, trajectory_log_likelihood
 

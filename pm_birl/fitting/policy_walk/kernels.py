@@ -13,14 +13,14 @@ is an integer vector ``idx[k]`` with ``w = idx * delta`` and ``|idx[k]| <= nmax`
 The log posterior is split into :func:`log_prior` (closed-form named priors, selected by
 ``PRIOR_CODES``) and :func:`log_likelihood`, a dispatch on ``LIKELIHOOD_CODES`` over
 likelihoods that are functions of ``Q*`` only: the Boltzmann likelihood of state-action
-pairs (:func:`boltzmann_loglik`) and the trajectory-sample likelihood
-(:func:`trajectory_loglik`, ``logits = beta * [zeta_e, zeta_1, ..., zeta_G]`` with
-``zeta = counts . Q*``). Each likelihood's data go in ``lik_index`` (int64, 2-d) and
-``lik_value`` (float64, 2-d), which the walk passes through untouched; a further
-likelihood of ``Q*`` is one more kernel and one more branch. :func:`walk` takes the
-world as one :class:`~pm_birl.mdp.MDPArrays`, the planner settings as one
-:class:`~pm_birl.planning.kernels.SolverSettings` and the log posterior as one
-:class:`Target`.
+pairs (:func:`boltzmann_loglik`, over the distinct pairs and their counts) and the
+trajectory-sample likelihood (:func:`trajectory_loglik`,
+``logits = beta * [zeta_e, zeta_1, ..., zeta_G]`` with ``zeta = counts . Q*``). Each
+likelihood's data go in ``lik_index`` (int64, 2-d) and ``lik_value`` (float64, 2-d), which
+the walk passes through untouched; a further likelihood of ``Q*`` is one more kernel and
+one more branch. :func:`walk` takes the world as one :class:`~pm_birl.mdp.MDPArrays`, the
+planner settings as one :class:`~pm_birl.planning.kernels.SolverSettings` and the log
+posterior as one :class:`Target`.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ __all__ = [
     "PRIOR_CODES",
     "LIKELIHOOD_CODES",
     "log_prior",
+    "boltzmann_data",
     "boltzmann_loglik",
     "trajectory_loglik",
     "trajectory_data",
@@ -80,17 +81,52 @@ def log_prior(w, prior_kind, scale):
     raise ValueError("unknown prior code")
 
 
+def boltzmann_data(demo_state, demo_action, n_actions: int) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct ``(lik_index, lik_value)`` of the Boltzmann likelihood of state-action pairs.
+
+    Parameters
+    ----------
+    demo_state, demo_action : array_like of int, shape (N,)
+        The demonstrated pairs (available, never in terminal states: checked when the
+        demonstrations were built).
+    n_actions : int
+        ``A``, the world's action slots.
+
+    Returns
+    -------
+    lik_index : ndarray of int64, shape (2, U)
+        Row 0 the state, row 1 the action of each of the ``U`` distinct pairs, sorted by
+        state, then action.
+    lik_value : ndarray of float64, shape (1, U)
+        How many times each distinct pair was demonstrated.
+
+    The log-likelihood depends on the pairs only through these counts, and ``U <= S A``
+    however many pairs there are: :func:`boltzmann_loglik` normalises each demonstrated
+    state once, ``O(U + S_d A)`` per evaluation for ``S_d`` distinct states instead of
+    ``O(N A)`` (3340 pairs at the survey study's 100% coverage on an 8x8 grid, at most 256
+    distinct ones).
+    """
+    s = np.asarray(demo_state, dtype=np.int64)
+    a = np.asarray(demo_action, dtype=np.int64)
+    flat, counts = np.unique(s * n_actions + a, return_counts=True)  # sorted
+    index = np.ascontiguousarray(np.stack([flat // n_actions, flat % n_actions]))
+    return index, np.ascontiguousarray(counts[None, :], dtype=np.float64)
+
+
 @_jit
-def boltzmann_loglik(Q, beta, demo_state, demo_action, action_mask):
+def boltzmann_loglik(Q, beta, lik_index, lik_value, action_mask):
     """``sum_n beta Q[s_n, a_n] - logsumexp_{b available in s_n} beta Q[s_n, b]``.
 
-    ``demo_state``, ``demo_action``: shape ``(N,)``; demonstrated pairs are available and
-    never in terminal states (checked when the demonstrations were built).
+    Over the distinct pairs of :func:`boltzmann_data` (``lik_index`` shape ``(2, U)``,
+    sorted by state; ``lik_value`` shape ``(1, U)`` their counts): each state's
+    log-normaliser is computed once and weighted by the state's number of pairs.
     """
     A = Q.shape[1]
+    U = lik_index.shape[1]
     total = 0.0
-    for n in range(demo_state.shape[0]):
-        s = demo_state[n]
+    u = 0
+    while u < U:
+        s = lik_index[0, u]
         m = -np.inf
         for b in range(A):
             if action_mask[s, b] and Q[s, b] > m:
@@ -99,7 +135,10 @@ def boltzmann_loglik(Q, beta, demo_state, demo_action, action_mask):
         for b in range(A):
             if action_mask[s, b]:
                 acc += np.exp(beta * (Q[s, b] - m))
-        total += beta * (Q[s, demo_action[n]] - m) - np.log(acc)
+        log_z = np.log(acc)
+        while u < U and lik_index[0, u] == s:
+            total += lik_value[0, u] * (beta * (Q[s, lik_index[1, u]] - m) - log_z)
+            u += 1
     return total
 
 
@@ -183,13 +222,13 @@ def log_likelihood(lik_kind, Q, beta, lik_index, lik_value, action_mask):
 
     ``lik_kind`` is a value of :data:`LIKELIHOOD_CODES`.
 
-    * Boltzmann (0): ``lik_index`` is ``[demo_state, demo_action]`` (shape ``(2, N)``),
-      ``lik_value`` is unused.
+    * Boltzmann (0): ``lik_index``, ``lik_value`` from :func:`boltzmann_data` (the
+      distinct pairs and their counts).
     * Trajectory (1): ``lik_index``, ``lik_value`` from :func:`trajectory_data`;
       ``action_mask`` is unused (only visited, available pairs are read).
     """
     if lik_kind == 0:
-        return boltzmann_loglik(Q, beta, lik_index[0], lik_index[1], action_mask)
+        return boltzmann_loglik(Q, beta, lik_index, lik_value, action_mask)
     if lik_kind == 1:
         return trajectory_loglik(Q, beta, lik_index, lik_value)
     raise ValueError("unknown likelihood code")

@@ -288,10 +288,10 @@ class PolicyWalk(BlockedStep):
     def _likelihood_data(spec):
         """``(code, lik_index, lik_value)`` of the model's likelihood of ``Q*``."""
         if spec.likelihood == "boltzmann":
-            index = np.ascontiguousarray(
-                np.stack([spec.data["demo_state"], spec.data["demo_action"]]), dtype=np.int64
+            index, value = pwk.boltzmann_data(
+                spec.data["demo_state"], spec.data["demo_action"], spec.world.n_actions
             )
-            return pwk.LIKELIHOOD_CODES["boltzmann"], index, np.zeros((0, 0))
+            return pwk.LIKELIHOOD_CODES["boltzmann"], index, value
         if spec.likelihood == "trajectory":
             index, value = pwk.trajectory_data(
                 spec.data["expert_counts"], spec.data["generated_counts"]
