@@ -10,6 +10,13 @@ diagnosis and the seconds; then per behaviour the targets (own expert matched be
 of 5 seeds, >= 95% closed-loop success, median cosine >= 0.9) and each seed's card wall
 time against 10 minutes, with the load average (2 shared cores: read times with it).
 
+``--references`` instead runs only the references of every compared behaviour (the card's
+``n_expert_runs`` closed-loop runs of the generating weights, the same runs as the card's)
+and prints per seed and behaviour the success rate, the runs that reached the goal, the
+collisions of each run, the seconds of protective stops and the median duration against
+the horizon. ``--no-safety`` and ``--margin M`` set the card's ``safety`` and
+``safety_margin`` (the closed loop's safety layer) in either mode.
+
 ``--narrowing [--first-setting K]`` instead fits ``polite`` (social-disturbance cost 1.35)
 with more demonstrations and in sparser and denser scenes and prints the width of the 90%
 interval of the ``social`` weight (and its coverage of the generating one), the table of
@@ -27,7 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pm_birl.experiments.airport import AIRPORT_BEHAVIOURS, run_airport_experiment
+from pm_birl.experiments.airport import (
+    AIRPORT_BEHAVIOURS,
+    airport_references,
+    run_airport_experiment,
+)
 from pm_birl.experiments.cards import load_card
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,8 +52,55 @@ def _verdict(ok) -> str:
     return "n/a" if ok is None else ("ok" if ok else "FAIL")
 
 
+def _card(args):
+    exp = load_card(args.card)
+    change = {}
+    if args.no_safety:
+        change["safety"] = False
+    if args.margin is not None:
+        change["safety_margin"] = args.margin
+    return exp.replace(**change) if change else exp
+
+
+def references(args) -> None:
+    exp0 = _card(args)
+    print(f"card {args.card}: safety {exp0.safety}, margin {exp0.safety_margin} m\n")
+    print(
+        f"{'behaviour':<10} {'seed':>4} {'success':>7} {'reached':>7} {'stopped s':>9} "
+        f"{'T med':>6} {'horizon':>7}  collisions per run"
+    )
+    totals: dict[str, list] = {}
+    for seed in range(args.seeds):
+        t = time.perf_counter()
+        load_before = _load()
+        timed, refs = airport_references(exp0.replace(seed=seed))
+        for b, ref in refs.items():
+            runs = ref.runs
+            totals.setdefault(b, []).extend(runs)
+            print(
+                f"{b:<10} {seed:>4} {ref.metrics['success'].mean():>7.2f} "
+                f"{sum(r.reached for r in runs):>3}/{len(runs):<3} "
+                f"{np.median([r.stopped_seconds for r in runs]):>9.1f} "
+                f"{np.median([r.duration for r in runs]):>6.1f} {timed.horizon:>7.0f}  "
+                f"{[r.collisions for r in runs]}",
+                flush=True,
+            )
+        print(
+            f"  seed {seed}: {time.perf_counter() - t:.0f} s (load {load_before} before, "
+            f"{_load()} after)",
+            flush=True,
+        )
+    print("\nover the seeds: success (reached, no contact), reached, collisions per run")
+    for b, runs in totals.items():
+        ok = np.mean([r.reached and r.collisions == 0 for r in runs])
+        print(
+            f"{b:<10} {ok:>5.2f} {np.mean([r.reached for r in runs]):>5.2f} "
+            f"{np.mean([r.collisions for r in runs]):>5.2f}"
+        )
+
+
 def targets(args) -> None:
-    exp0 = load_card(args.card)
+    exp0 = _card(args)
     print(f"card {args.card}: {exp0!r}\n")
     print(
         f"{'behaviour':<10} {'seed':>4} {'matched':>7} {'closest':<10} {'success':>7} "
@@ -139,9 +197,17 @@ def main() -> None:
     parser.add_argument(
         "--first-setting", type=int, default=0, help="--narrowing: skip the settings before"
     )
+    parser.add_argument(
+        "--references", action="store_true", help="only the references' closed-loop runs"
+    )
+    parser.add_argument("--no-safety", action="store_true", help="the card with safety off")
+    parser.add_argument("--margin", type=float, default=None, help="the safety margin (m)")
     args = parser.parse_args()
     print(f"behaviours {AIRPORT_BEHAVIOURS}; load average {_load()}")
-    (narrowing if args.narrowing else targets)(args)
+    if args.references:
+        references(args)
+    else:
+        (narrowing if args.narrowing else targets)(args)
 
 
 if __name__ == "__main__":

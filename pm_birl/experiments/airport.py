@@ -80,6 +80,7 @@ __all__ = [
     "AirportExperiment",
     "AirportResult",
     "BehaviourOutcome",
+    "airport_references",
     "run_airport_experiment",
     "metric_distances",
     "interval",
@@ -123,7 +124,9 @@ CARD_TABLES: dict[str, dict[str, CardKey]] = {
     "fit": same_names("iterations", "n_uniform", "jacobian"),
     "posterior": {"method": "posterior_method"}
     | same_names("draws", "tune", "chains", "advi_steps"),
-    "closed_loop": same_names("n_expert_runs", "n_policy_runs", "max_time"),
+    "closed_loop": same_names(
+        "n_expert_runs", "n_policy_runs", "max_time", "safety", "safety_margin"
+    ),
     "output": {"png": None},
 }
 
@@ -203,6 +206,12 @@ class AirportExperiment(ExpertCardConfig):
     max_time : float or None
         Seconds before a closed-loop run times out, > 0; None (default): the timed graph's
         horizon, ``(n_slices - 1) * slice``.
+    safety : bool, default True
+        Every closed-loop run (references, demonstrations, policies) drives with the safety
+        layer of :func:`~pm_birl.experiments.closed_loop.run_closed_loop` (unsafe
+        controllers masked at each decision, a protective stop while driving).
+    safety_margin : float, default 0.1
+        Metres beyond contact that the safety layer keeps, >= 0.
 
     Raises
     ------
@@ -240,6 +249,8 @@ class AirportExperiment(ExpertCardConfig):
     n_expert_runs: integer(1) = 6
     n_policy_runs: integer(1) = 12
     max_time: optional(POSITIVE, "the timed graph's horizon") = None
+    safety: Annotated[bool, Strict(), Expect("true or false")] = True
+    safety_margin: NON_NEGATIVE = 0.1
 
     card_tables: ClassVar[dict[str, dict[str, CardKey]]] = CARD_TABLES
     card_required: ClassVar[tuple[tuple[str, str], ...]] = (
@@ -898,16 +909,16 @@ def _advi_start(exp: AirportExperiment, fit) -> dict[str, Any]:
 def _closed_loop_runs(timed, weights, n, *, rng, exp: AirportExperiment):
     """``n`` closed-loop runs of the optimal policy of ``weights`` and their metrics."""
 
-    from pm_birl.experiments.closed_loop import run_closed_loop
-    from pm_birl.worlds.navigation.timed import Replanner
+    from pm_birl.experiments.closed_loop import make_replanner, run_closed_loop
 
     W = np.atleast_2d(np.asarray(weights, dtype=np.float64))
     # one replanner per distinct weight vector: its values after the window are cached
-    planners = [Replanner(timed, w) for w in W] if len(W) > 1 else [Replanner(timed, W[0])]
+    safety = {"safety": exp.safety, "safety_margin": exp.safety_margin}
+    planners = [make_replanner(timed, w, **safety) for w in W]
     runs = [
         run_closed_loop(
             timed, W[i % len(W)], rng=rng, max_time=exp.max_time,
-            replanner=planners[i % len(planners)],
+            replanner=planners[i % len(planners)], **safety,
         )
         for i in range(n)
     ]  # fmt: skip
@@ -968,35 +979,21 @@ def run_airport_experiment(
 
 def _run(exp: AirportExperiment, bar, shown: bool) -> AirportResult:
     from pm_birl.diagnostics import diagnose
-    from pm_birl.experiments.behaviours import airport_scene, airport_weights
+    from pm_birl.experiments.behaviours import airport_weights
     from pm_birl.experiments.closed_loop import closed_loop_demonstrations
     from pm_birl.fitting.fit import fit as fit_model
     from pm_birl.fitting.trajectory import fit_trajectory_birl
-    from pm_birl.worlds.navigation.builder import build_navigation_graph
-    from pm_birl.worlds.navigation.timed import build_timed_graph
 
     t0 = time.perf_counter()
     bar.update(info="controller graph")
-    s_scene, s_graph, s_ref, *s_behaviours = np.random.SeedSequence(exp.seed).spawn(
-        3 + len(AIRPORT_BEHAVIOURS)
-    )
-    scene = airport_scene(rng=np.random.default_rng(s_scene), **exp.scene_kwargs())
-    nav = build_navigation_graph(
-        scene, rng=np.random.default_rng(s_graph), progressbar=shown, **exp.graph_kwargs()
-    )
-    timed = build_timed_graph(nav, slice=exp.slice, n_slices=exp.n_slices)
+    nav, timed, (s_ref, *s_behaviours) = _build(exp, shown)
     names = tuple(timed.world.feature_names)
     build_seconds = time.perf_counter() - t0
     bar.advance(info="closed-loop references")
 
     t1 = time.perf_counter()
     weights = {b: airport_weights(b, names, time_cost=exp.time_cost) for b in COMPARED}
-    references = {}
-    for b, s in zip(COMPARED, s_ref.spawn(len(COMPARED)), strict=True):
-        runs, table = _closed_loop_runs(
-            timed, weights[b], exp.n_expert_runs, rng=np.random.default_rng(s), exp=exp
-        )
-        references[b] = Reference(b, weights[b], runs, table)
+    references = _references(exp, timed, s_ref)
     reference_seconds = time.perf_counter() - t1
     bar.advance()
     ref_table = _reference_medians(references)
@@ -1010,6 +1007,7 @@ def _run(exp: AirportExperiment, bar, shown: bool) -> AirportResult:
         demos, demo_runs = closed_loop_demonstrations(
             timed, weights[b], exp.n_demonstrations, rng=np.random.default_rng(s_demo),
             rationality=exp.expert_beta, max_time=exp.max_time, return_runs=True,
+            safety=exp.safety, safety_margin=exp.safety_margin,
         )  # fmt: skip
         seconds["demonstrations"] = time.perf_counter() - t
         bar.advance(info=f"{b}: MAP iterations")
@@ -1066,6 +1064,63 @@ def _run(exp: AirportExperiment, bar, shown: bool) -> AirportResult:
     )
 
 
+def _build(exp: AirportExperiment, shown: bool):
+    """The scene's navigation and timed graphs, and the streams of the references and of
+    each behaviour of :data:`AIRPORT_BEHAVIOURS` (module notes)."""
+    from pm_birl.experiments.behaviours import airport_scene
+    from pm_birl.worlds.navigation.builder import build_navigation_graph
+    from pm_birl.worlds.navigation.timed import build_timed_graph
+
+    s_scene, s_graph, *streams = np.random.SeedSequence(exp.seed).spawn(
+        3 + len(AIRPORT_BEHAVIOURS)
+    )
+    scene = airport_scene(rng=np.random.default_rng(s_scene), **exp.scene_kwargs())
+    nav = build_navigation_graph(
+        scene, rng=np.random.default_rng(s_graph), progressbar=shown, **exp.graph_kwargs()
+    )
+    timed = build_timed_graph(nav, slice=exp.slice, n_slices=exp.n_slices)
+    return nav, timed, streams
+
+
+def _references(exp: AirportExperiment, timed, stream) -> dict[str, Reference]:
+    from pm_birl.experiments.behaviours import airport_weights
+
+    names = tuple(timed.world.feature_names)
+    references = {}
+    for b, s in zip(COMPARED, stream.spawn(len(COMPARED)), strict=True):
+        w = airport_weights(b, names, time_cost=exp.time_cost)
+        runs, table = _closed_loop_runs(
+            timed, w, exp.n_expert_runs, rng=np.random.default_rng(s), exp=exp
+        )
+        references[b] = Reference(b, w, runs, table)
+    return references
+
+
+def airport_references(exp: AirportExperiment) -> tuple[Any, dict[str, Reference]]:
+    """The timed graph and the closed-loop references of :func:`run_airport_experiment`
+    alone (the same seeds, so the same runs), without learning anything.
+
+    Parameters
+    ----------
+    exp : AirportExperiment
+
+    Returns
+    -------
+    timed : TimedGraph
+    references : dict of str to Reference
+        One per behaviour of :data:`COMPARED`.
+
+    Raises
+    ------
+    ParameterError
+        If ``exp`` is not an :class:`AirportExperiment`.
+    """
+    if not isinstance(exp, AirportExperiment):
+        raise ParameterError(f"`exp` must be an AirportExperiment, got {type(exp).__name__}")
+    _, timed, (s_ref, *_) = _build(exp, False)
+    return timed, _references(exp, timed, s_ref)
+
+
 def _reference_medians(references: Mapping[str, Reference]):
     import pandas as pd
 
@@ -1086,7 +1141,7 @@ def experiment_from_tables(tables: Mapping[str, Any], *, source: str) -> Airport
     ``[model]`` ``likelihood = "trajectory"`` (required), ``beta``, ``prior_scale``;
     ``[fit]`` ``iterations``, ``n_uniform``, ``jacobian``; ``[posterior]`` ``method``,
     ``draws``, ``tune``, ``chains``; ``[closed_loop]`` ``n_expert_runs``,
-    ``n_policy_runs``, ``max_time``; ``[output]`` ``png``.
+    ``n_policy_runs``, ``max_time``, ``safety``, ``safety_margin``; ``[output]`` ``png``.
 
     Parameters
     ----------

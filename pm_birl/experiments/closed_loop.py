@@ -27,6 +27,36 @@
   are not free (``scene.is_free``: within ``robot_radius`` of an obstacle, or outside
   the area).
 
+The safety layer
+----------------
+A robot's navigation stack does not rely on its cost function alone to keep off people:
+the local planner has a hard collision layer. With ``safety=True`` (the default) the run
+models one, the same for every policy (experts, references, learned policies), between
+the learned reward and the wheels; the reward chooses *among safe motions*:
+
+* **At each decision** every available action's nominal trajectory (``timed.trajectory``;
+  a wait: the robot's actual position held for the wait) is checked against the crowd the
+  :class:`~pm_birl.worlds.navigation.timed.Replanner` has just predicted for its window
+  (``Replanner.prediction``, not predicted again): pose ``j`` of the trajectory, at
+  ``t + j dt``, against the predicted people at that time (both prediction rows around
+  it; pose 0, the present, which no choice changes, is left out). Its *clearance* is the
+  smallest centre distance minus the contact distance ``robot_radius + person_radius``
+  (:func:`predicted_clearance`). An action whose clearance is below ``safety_margin`` is
+  masked (``Q = -inf``) before the choice (optimal or Boltzmann). If no action is safe,
+  the **least-bad** actions are kept: those of the largest clearance (within 1 mm; often
+  the wait, or a controller that moves away), chosen among by ``Q`` as usual.
+* **While driving**, a protective stop: at every step of ``dt``, if a person *ahead* of the
+  robot (in the half-plane in front of it, in the direction it is about to drive) is, or
+  would be after the step (the person at their velocity, the robot at its command),
+  within ``robot_radius + person_radius + safety_margin`` of the robot's centre, the
+  robot's speed is set to 0 for that step (it may still turn). ``stopped_seconds`` counts
+  that time. A controller that stays stopped runs out of its ``max_duration`` like any
+  that does not arrive, and the robot replans from the nearest vertex.
+
+The people still move and may walk into the robot, stopped or not: collisions and
+time-outs are counted as before. With ``safety=False`` the runs are exactly those without
+the layer (the same random numbers, the same arrays).
+
 The robot's vertex and timed state
 ----------------------------------
 After a controller that arrived, the robot is at its target vertex (within the
@@ -54,6 +84,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,11 +94,31 @@ from pm_birl.data.demonstrations import Demonstrations
 from pm_birl.errors import ParameterError
 from pm_birl.worlds.navigation.controllers import POSQController, wrap_angle
 from pm_birl.worlds.navigation.crowd import SocialForceModel, crowd_trajectory, exempt_pairs
-from pm_birl.worlds.navigation.timed import DEFAULT_WINDOW, Replanner, TimedGraph
+from pm_birl.worlds.navigation.timed import (
+    DEFAULT_WINDOW,
+    CrowdPrediction,
+    Replanner,
+    TimedGraph,
+)
 
-__all__ = ["ClosedLoopRun", "closed_loop_demonstrations", "run_closed_loop"]
+__all__ = [
+    "DEFAULT_SAFETY_HORIZON",
+    "DEFAULT_SAFETY_MARGIN",
+    "ClosedLoopRun",
+    "closed_loop_demonstrations",
+    "make_replanner",
+    "predicted_clearance",
+    "run_closed_loop",
+]
 
 logger = logging.getLogger(__name__)
+
+#: Metres kept beyond contact by the safety layer (decisions and the protective stop).
+DEFAULT_SAFETY_MARGIN = 0.1
+#: Seconds of each action checked against the predicted crowd at a decision.
+DEFAULT_SAFETY_HORIZON = 2.0
+#: Clearances within this of the largest are equally least-bad (m).
+_LEAST_BAD_TOL = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,6 +160,12 @@ class ClosedLoopRun:
         during it).
     obstacle_contacts : int
         Onsets of poses that are not free of obstacles (or outside the area).
+    stopped_seconds : float
+        Seconds of protective stops (speed set to 0 by the safety layer); 0 without it.
+    masked : ndarray of int64, shape (n,)
+        Available actions the safety layer masked at each decision (0 without it).
+    no_safe_action : ndarray of bool, shape (n,)
+        Decisions at which no action was safe, so the least-bad were kept.
     """
 
     times: np.ndarray
@@ -127,6 +184,9 @@ class ClosedLoopRun:
     arrived: np.ndarray
     finished: np.ndarray
     obstacle_contacts: int = 0
+    stopped_seconds: float = 0.0
+    masked: np.ndarray | None = None
+    no_safe_action: np.ndarray | None = None
 
     @property
     def duration(self) -> float:
@@ -142,7 +202,7 @@ class ClosedLoopRun:
         end = "reached" if self.reached else ("timed out" if self.timed_out else "stopped")
         return (
             f"ClosedLoopRun({end} after {self.duration:.1f} s, {self.n_decisions} decisions, "
-            f"{self.collisions} collisions)"
+            f"{self.collisions} collisions, stopped {self.stopped_seconds:.1f} s)"
         )
 
 
@@ -169,6 +229,143 @@ def _check_rng(rng) -> np.random.Generator:
         ) from None
 
 
+def _check_safety(safety, safety_margin, safety_horizon) -> tuple[bool, float, float]:
+    if not isinstance(safety, bool | np.bool_):
+        raise ParameterError(f"`safety` must be a bool, got {safety!r}")
+    margin = check_real("safety_margin", safety_margin, lower=0.0)
+    horizon = check_real("safety_horizon", safety_horizon, lower=0.0, strict=True)
+    return bool(safety), margin, horizon
+
+
+def _contact_distance(scene) -> float:
+    model = scene.crowd if scene.crowd is not None else SocialForceModel()
+    return float(scene.robot_radius) + float(model.person_radius)
+
+
+def _keep_clear(timed: TimedGraph, safety: bool, margin: float) -> float | None:
+    return _contact_distance(timed.scene) + margin if safety else None
+
+
+def make_replanner(
+    timed: TimedGraph,
+    weights,
+    *,
+    window: float = DEFAULT_WINDOW,
+    safety: bool = True,
+    safety_margin: float = DEFAULT_SAFETY_MARGIN,
+) -> Replanner:
+    """The :class:`~pm_birl.worlds.navigation.timed.Replanner` that :func:`run_closed_loop`
+    makes for these settings (to reuse over runs of one weight vector).
+
+    With ``safety`` its plan keeps ``robot_radius + person_radius + safety_margin`` from
+    predicted people (``Replanner(keep_clear=...)``: a lethal cost on the controllers that
+    come closer, in the window and after it).
+
+    Parameters
+    ----------
+    timed : TimedGraph
+    weights : array_like, shape (K,)
+    window : float, default 6.0
+    safety : bool, default True
+    safety_margin : float, default 0.1
+
+    Returns
+    -------
+    Replanner
+
+    Raises
+    ------
+    ParameterError
+        As :func:`run_closed_loop` for these arguments.
+    """
+    timed = _check_timed(timed)
+    w = check_weights("weights", weights, timed.feature_names)
+    safety, margin, _ = _check_safety(safety, safety_margin, DEFAULT_SAFETY_HORIZON)
+    return Replanner(timed, w, window=window, keep_clear=_keep_clear(timed, safety, margin))
+
+
+def predicted_clearance(
+    timed: TimedGraph,
+    vertex: int,
+    actions,
+    prediction: CrowdPrediction,
+    *,
+    horizon: float | None = None,
+) -> np.ndarray:
+    """Clearance of actions' nominal trajectories from the predicted people ahead of them.
+
+    Pose ``j >= 1`` of action ``a``'s nominal trajectory at ``vertex``
+    (``timed.trajectory(vertex, a)``, started at ``prediction.time``; only the poses of
+    the first ``horizon`` seconds) is at time ``prediction.time + j * nav.dt``; it is
+    compared with the people of both prediction rows around that time (the last row beyond
+    the prediction) who are **ahead** of it (in the half-plane in front of its heading: the
+    robot drives forward). People beside or behind the robot are theirs to avoid (they
+    react to it, which the prediction does not model), and a wait, which does not move the
+    robot, is passively safe: its clearance is ``+inf``.
+
+    Parameters
+    ----------
+    timed : TimedGraph
+    vertex : int
+        The robot's vertex.
+    actions : array_like of int, shape (n,)
+        Available action slots of ``vertex``.
+    prediction : CrowdPrediction
+        The people predicted from the decision's observation
+        (:attr:`~pm_birl.worlds.navigation.timed.Replanner.prediction`).
+    horizon : float, optional
+        Seconds of each trajectory checked, > 0; all of it by default.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The smallest centre distance (m) to a predicted person ahead over each trajectory,
+        minus the contact distance ``robot_radius + person_radius``; ``+inf`` where nobody
+        is ahead (and for a wait).
+
+    Raises
+    ------
+    ParameterError
+        For a ``timed`` that is not a TimedGraph, a ``prediction`` that is not a
+        CrowdPrediction or a non-positive ``horizon``.
+    WorldError
+        For an action that is not available at ``vertex``.
+    """
+    timed = _check_timed(timed)
+    if not isinstance(prediction, CrowdPrediction):
+        raise ParameterError(
+            f"`prediction` must be a CrowdPrediction, got {type(prediction).__name__}"
+        )
+    n_max = None
+    if horizon is not None:
+        h = check_real("horizon", horizon, lower=0.0, strict=True)
+        n_max = max(1, int(math.floor(h / timed.nav.dt + 1e-9)))
+    acts = np.atleast_1d(np.asarray(actions, dtype=np.int64))
+    out = np.full(acts.shape[0], np.inf)
+    if prediction.positions.shape[1] == 0:
+        return out
+    contact = _contact_distance(timed.scene)
+    dt = timed.nav.dt
+    last = prediction.positions.shape[0] - 1
+    for i, a in enumerate(acts):
+        if a == timed.wait_action:
+            continue
+        tr = timed.trajectory(vertex, int(a))[1:][:n_max]
+        if tr.shape[0] == 0:
+            continue
+        xy = tr[:, None, :2]
+        front = np.stack([np.cos(tr[:, 2]), np.sin(tr[:, 2])], axis=-1)[:, None, :]
+        x = np.arange(1, tr.shape[0] + 1) * dt / prediction.step
+        lo = np.clip(np.floor(x + 1e-9).astype(np.int64), 0, last)
+        for rows in (lo, np.clip(lo + 1, 0, last)):
+            rel = prediction.positions[rows] - xy  # (T, P, 2)
+            d = np.where(
+                np.sum(rel * front, axis=-1) > 0.0, np.hypot(*rel.transpose(2, 0, 1)), np.inf
+            )
+            out[i] = min(out[i], float(d.min()) - contact)
+    return out
+
+
 def run_closed_loop(
     timed: TimedGraph,
     weights,
@@ -180,6 +377,9 @@ def run_closed_loop(
     react: bool = True,
     controller: POSQController | None = None,
     replanner: Replanner | None = None,
+    safety: bool = True,
+    safety_margin: float = DEFAULT_SAFETY_MARGIN,
+    safety_horizon: float = DEFAULT_SAFETY_HORIZON,
 ) -> ClosedLoopRun:
     """Run the policy of ``weights`` closed-loop in the timed graph's moving scene.
 
@@ -207,7 +407,16 @@ def run_closed_loop(
         The local controller, with its noise; ``POSQController(dt=nav.dt)`` by default
         (the builder's default). Its ``dt`` must be the graph's.
     replanner : Replanner, optional
-        Reuse one, made for ``weights`` (its window is used); a new one by default.
+        Reuse one, made for ``weights`` and these safety settings
+        (:func:`make_replanner`; its window is used); a new one by default.
+    safety : bool, default True
+        The safety layer (module notes): unsafe actions masked at each decision, and a
+        protective stop while driving. False: the policy alone.
+    safety_margin : float, default 0.1
+        Metres beyond contact (``robot_radius + person_radius``) that the safety layer
+        keeps, >= 0.
+    safety_horizon : float, default 2.0
+        Seconds of each action checked against the predicted crowd at a decision, > 0.
 
     Returns
     -------
@@ -218,20 +427,31 @@ def run_closed_loop(
     ParameterError
         For a ``timed`` that is not a TimedGraph, weights of the wrong shape, a missing
         ``rng``, a non-positive ``rationality`` or ``max_time``, a controller whose ``dt``
-        is not ``nav.dt``, or a replanner of another graph or other weights.
+        is not ``nav.dt``, a replanner of another graph, other weights or other
+        safety settings, a ``safety`` that is not a bool, a negative ``safety_margin`` or a
+        non-positive ``safety_horizon``.
     """
     timed = _check_timed(timed)
     gen = _check_rng(rng)
     beta = _check_rationality(rationality)
     w = check_weights("weights", weights, timed.feature_names)
+    safety, margin, s_horizon = _check_safety(safety, safety_margin, safety_horizon)
     if replanner is None:
-        replanner = Replanner(timed, w, window=window)
+        replanner = make_replanner(timed, w, window=window, safety=safety, safety_margin=margin)
     elif not isinstance(replanner, Replanner) or replanner.timed is not timed:
         raise ParameterError("`replanner` must be a Replanner of this `timed` graph")
     elif not np.array_equal(replanner.w, w):
         raise ParameterError(
             f"`replanner` plans for weights {replanner.w.tolist()}, not `weights` = {w.tolist()}"
         )
+    else:
+        keep = _keep_clear(timed, safety, margin)
+        have = replanner.keep_clear
+        if (have is None) != (keep is None) or (keep is not None and not math.isclose(have, keep)):
+            raise ParameterError(
+                f"`replanner` keeps clear {have!r} m, not the {keep!r} m of safety = {safety} "
+                f"and safety_margin = {margin} (make it with make_replanner)"
+            )
     horizon = timed.horizon if max_time is None else max_time
     horizon = check_real("max_time", horizon, lower=0.0, strict=True)
     if not isinstance(react, bool | np.bool_):
@@ -247,7 +467,9 @@ def run_closed_loop(
             f"`controller.dt` = {controller.dt} s must be the graph's time step nav.dt = "
             f"{timed.nav.dt} s"
         )
-    return _Run(timed, replanner, gen, beta, horizon, bool(react), controller).run()
+    run = _Run(timed, replanner, gen, beta, horizon, bool(react), controller)
+    run.safety, run.margin, run.safety_horizon = safety, margin, s_horizon
+    return run.run()
 
 
 class _Run:
@@ -256,6 +478,8 @@ class _Run:
     def __init__(self, timed, replanner, gen, beta, max_time, react, controller):
         self.timed, self.rp, self.gen, self.beta = timed, replanner, gen, beta
         self.c = controller
+        self.safety, self.margin, self.safety_horizon = False, 0.0, DEFAULT_SAFETY_HORIZON
+        self.stopped_steps = 0
         scene = timed.scene
         self.scene = scene
         self.dt = controller.dt
@@ -277,8 +501,7 @@ class _Run:
             flow_regions=np.array([fl.region.bounds for fl in scene.flows]).reshape(-1, 4),
             flow_directions=np.array([fl.direction for fl in scene.flows]).reshape(-1, 2),
         )
-        radius = (model if model is not None else SocialForceModel()).person_radius
-        self.contact = float(scene.robot_radius) + radius
+        self.contact = _contact_distance(scene)
         self.goal = np.asarray(scene.goal, dtype=np.float64)
         self.goal_radius = float(scene.goal_radius)
         self.vpos = timed.nav.poses
@@ -356,11 +579,32 @@ class _Run:
             if arrived[0] or (into_goal and self.reached):
                 return True, True
             eps = self.gen.standard_normal(2)
-            self._step(float(v[0] + c.noise_v * eps[0]), float(omega[0] + c.noise_omega * eps[1]))
+            v_cmd = float(v[0] + c.noise_v * eps[0])
+            if self.safety and self._blocked(v_cmd):
+                v_cmd = 0.0
+                self.stopped_steps += 1
+            self._step(v_cmd, float(omega[0] + c.noise_omega * eps[1]))
         if self._over() and not self.reached:
             return False, False
         _, _, arrived = c.commands(self.pose[None], target, heading_tolerance=head_tol)
         return bool(arrived[0]) or (into_goal and self.reached), True
+
+    def _blocked(self, v: float) -> bool:
+        """The protective stop: a person ahead within contact + margin, now or after a step
+        at speed ``v``."""
+        if self.P == 0 or v == 0.0:
+            return False
+        c, s_ = math.cos(self.pose[2]), math.sin(self.pose[2])
+        ahead_dir = np.array([c, s_]) * math.copysign(1.0, v)
+        rel = self.ppos - self.pose[:2]
+        ahead = rel @ ahead_dir > 0.0
+        if not ahead.any():
+            return False
+        robot_next = self.pose[:2] + v * self.dt * np.array([c, s_])
+        d_now = np.hypot(rel[:, 0], rel[:, 1])
+        nxt = self.ppos + self.dt * self.pvel - robot_next
+        d_next = np.hypot(nxt[:, 0], nxt[:, 1])
+        return bool(np.any(ahead & (np.minimum(d_now, d_next) < self.contact + self.margin)))
 
     def _wait(self) -> bool:
         n = max(1, int(round(self.timed.wait_slices * self.timed.slice / self.dt)))
@@ -374,6 +618,22 @@ class _Run:
         d = np.hypot(*(self.vpos[:, :2] - self.pose[:2]).T)
         d[self.timed.nav.goal_vertex] = np.inf
         return int(np.argmin(d))
+
+    def _mask(self, q: np.ndarray, vertex: int) -> tuple[np.ndarray, int, bool]:
+        """The safety layer's decision mask: (q with unsafe actions at -inf, masked, none
+        safe)."""
+        pred = self.rp.prediction
+        avail = np.flatnonzero(np.isfinite(q))
+        if pred is None or avail.size == 0:
+            return q, 0, False
+        clear = predicted_clearance(self.timed, vertex, avail, pred, horizon=self.safety_horizon)
+        safe = clear >= self.margin
+        none_safe = not safe.any()
+        if none_safe:
+            safe = clear >= clear.max() - _LEAST_BAD_TOL
+        out = q.copy()
+        out[avail[~safe]] = -np.inf
+        return out, int(np.sum(~safe)), none_safe
 
     def _choose(self, q: np.ndarray) -> int:
         ok = np.isfinite(q)
@@ -393,19 +653,27 @@ class _Run:
         vertex = timed.nav.start_vertex
         state = timed.state(vertex, self.t)
         segment = 0
-        out = {k: [] for k in ("s", "a", "seg", "t", "arr", "fin", "sec")}
+        out = {k: [] for k in ("s", "a", "seg", "t", "arr", "fin", "sec", "mask", "none")}
         while not self._over():
             # the decision at the robot's timed state
             q = self.rp.q(
                 vertex, self.t, self.ppos, self.pvel, headings=self.phead,
                 at_slice=state // S_nav,
             )  # fmt: skip
+            seconds = self.rp.timings.get("total", np.nan)
+            n_masked, none_safe = 0, False
+            if self.safety:
+                tic = time.perf_counter()
+                q, n_masked, none_safe = self._mask(q, vertex)
+                seconds += time.perf_counter() - tic
             a = self._choose(q)
             out["s"].append(state)
             out["a"].append(a)
             out["seg"].append(segment)
             out["t"].append(self.t)
-            out["sec"].append(self.rp.timings.get("total", np.nan))
+            out["sec"].append(seconds)
+            out["mask"].append(n_masked)
+            out["none"].append(none_safe)
             if a == timed.wait_action:
                 finished = self._wait()
                 arrived, nxt_vertex = True, vertex
@@ -449,6 +717,9 @@ class _Run:
             arrived=np.array(out["arr"], dtype=bool),
             finished=np.array(out["fin"], dtype=bool),
             obstacle_contacts=_onsets(~self.scene.is_free(np.array(rec["pose"])[:, :2])),
+            stopped_seconds=float(self.stopped_steps * self.dt),
+            masked=np.array(out["mask"], dtype=np.int64),
+            no_safe_action=np.array(out["none"], dtype=bool),
         )
 
 
@@ -470,6 +741,9 @@ def closed_loop_demonstrations(
     react: bool = True,
     controller: POSQController | None = None,
     return_runs: bool = False,
+    safety: bool = True,
+    safety_margin: float = DEFAULT_SAFETY_MARGIN,
+    safety_horizon: float = DEFAULT_SAFETY_HORIZON,
 ):
     """Expert demonstrations on the timed graph from ``n`` closed-loop runs of ``weights``.
 
@@ -492,6 +766,9 @@ def closed_loop_demonstrations(
         As for :func:`run_closed_loop`.
     return_runs : bool, default False
         Also return the runs.
+    safety, safety_margin, safety_horizon
+        The safety layer, as for :func:`run_closed_loop` (on by default: the expert
+        drives with the same layer as the policies it is compared with).
 
     Returns
     -------
@@ -507,13 +784,14 @@ def closed_loop_demonstrations(
     n = check_int("n", n, lower=1)
     gen = _check_rng(rng)
     w = check_weights("weights", weights, timed.feature_names)
-    rp = Replanner(timed, w, window=window)
+    rp = make_replanner(timed, w, window=window, safety=safety, safety_margin=safety_margin)
     runs, states, actions, ids = [], [], [], []
     next_id = 0
     for _ in range(n):
         run = run_closed_loop(
             timed, w, rng=gen, rationality=rationality, max_time=max_time, react=react,
-            controller=controller, replanner=rp,
+            controller=controller, replanner=rp, safety=safety, safety_margin=safety_margin,
+            safety_horizon=safety_horizon,
         )  # fmt: skip
         runs.append(run)
         if run.n_decisions == 0:

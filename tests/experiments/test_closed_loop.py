@@ -9,8 +9,12 @@ from pm_birl.data import Demonstrations
 from pm_birl.errors import ParameterError
 from pm_birl.experiments.behaviours import behaviour_weights
 from pm_birl.experiments.closed_loop import (
+    DEFAULT_SAFETY_HORIZON,
+    DEFAULT_SAFETY_MARGIN,
     ClosedLoopRun,
     closed_loop_demonstrations,
+    make_replanner,
+    predicted_clearance,
     run_closed_loop,
 )
 from pm_birl.worlds.navigation import (
@@ -21,7 +25,12 @@ from pm_birl.worlds.navigation import (
     build_navigation_graph,
     presets,
 )
-from pm_birl.worlds.navigation.timed import Replanner, build_timed_graph
+from pm_birl.worlds.navigation.timed import (
+    LETHAL_PENALTY,
+    Replanner,
+    build_timed_graph,
+    standing_people,
+)
 
 #: social, goal_deviation, time
 RUDE = np.array([0.0, -0.5, -0.1])
@@ -106,15 +115,15 @@ def test_runs_are_deterministic_for_a_seed(airport):
 def test_rude_robot_collides_and_collisions_are_counted(line):
     timed = line
     contact = timed.scene.robot_radius + timed.scene.crowd.person_radius
-    rude = run_closed_loop(timed, RUDE, rng=0, react=False)
+    rude = run_closed_loop(timed, RUDE, rng=0, react=False, safety=False)
     assert rude.collisions >= 1
     assert rude.collisions == _onsets(rude, contact)
-    polite = run_closed_loop(timed, POLITE, rng=0, react=False)
+    polite = run_closed_loop(timed, POLITE, rng=0, react=False, safety=False)
     assert polite.collisions == _onsets(polite, contact) < rude.collisions
     d = np.hypot(*(polite.people - polite.poses[:, None, :2]).transpose(2, 0, 1))
     assert d.min() > np.hypot(*(rude.people - rude.poses[:, None, :2]).transpose(2, 0, 1)).min()
     # people who react to the robot step aside: it touches them less
-    reacting = run_closed_loop(timed, RUDE, rng=0)
+    reacting = run_closed_loop(timed, RUDE, rng=0, safety=False)
     assert reacting.collisions == _onsets(reacting, contact) <= rude.collisions
     n = min(rude.times.size, polite.times.size, reacting.times.size)
     # people who do not react move the same whatever the robot does; reacting ones do not
@@ -138,7 +147,7 @@ def test_a_wait_stands_still():
     )  # fmt: skip
     nav = build_navigation_graph(scene, rng=0, max_vertices=80, n_initial=50, progressbar=False)
     timed = build_timed_graph(nav, wait_time=1.0)
-    rp = Replanner(timed, POLITE)
+    rp = make_replanner(timed, POLITE)
     run = run_closed_loop(timed, POLITE, rng=0, replanner=rp)
     waits = np.flatnonzero(run.actions == timed.wait_action)
     assert waits.size and run.reached
@@ -226,3 +235,125 @@ def test_bad_input(line):
         run_closed_loop(timed, RUDE, rng=0, replanner=Replanner(timed, POLITE))
     with pytest.raises(ParameterError, match="`n`"):
         closed_loop_demonstrations(timed, RUDE, 0, rng=0)
+    with pytest.raises(ParameterError, match="`safety` must be a bool"):
+        run_closed_loop(timed, RUDE, rng=0, safety="on")
+    with pytest.raises(ParameterError, match="safety_margin"):
+        run_closed_loop(timed, RUDE, rng=0, safety_margin=-0.1)
+    with pytest.raises(ParameterError, match="safety_horizon"):
+        run_closed_loop(timed, RUDE, rng=0, safety_horizon=0.0)
+    with pytest.raises(ParameterError, match="safety_margin"):
+        closed_loop_demonstrations(timed, RUDE, 1, rng=0, safety_margin=float("nan"))
+    with pytest.raises(ParameterError, match="`safety` must be a bool"):
+        make_replanner(timed, RUDE, safety=1)
+    # a replanner made for other safety settings than the run's
+    with pytest.raises(ParameterError, match="keeps clear"):
+        run_closed_loop(timed, RUDE, rng=0, replanner=Replanner(timed, RUDE))
+    with pytest.raises(ParameterError, match="keeps clear"):
+        run_closed_loop(timed, RUDE, rng=0, safety=False, replanner=make_replanner(timed, RUDE))
+    with pytest.raises(ParameterError, match="keeps clear"):
+        run_closed_loop(
+            timed, RUDE, rng=0, safety_margin=0.3, replanner=make_replanner(timed, RUDE)
+        )
+    rp = make_replanner(timed, RUDE, safety=False)
+    with pytest.raises(ParameterError, match="prediction"):
+        predicted_clearance(timed, timed.nav.start_vertex, [0], None)
+    p = timed.scene.people
+    rp.q(timed.nav.start_vertex, 0.0, p.positions, p.velocities)
+    with pytest.raises(ParameterError, match="horizon"):
+        predicted_clearance(timed, timed.nav.start_vertex, [0], rp.prediction, horizon=-1.0)
+
+
+# --- the safety layer -----------------------------------------------------------------------
+def _decision_clearances(timed, w, run, margin=DEFAULT_SAFETY_MARGIN):
+    """Per decision of ``run``: the predicted clearance of the action taken and the largest
+    over the available actions (the prediction remade from the recorded crowd)."""
+    rp = make_replanner(timed, w, safety=False)
+    S = timed.n_vertices
+    taken, best = [], []
+    for s, a, t in zip(run.states, run.actions, run.decision_times, strict=True):
+        j = int(np.argmin(np.abs(run.times - t)))
+        v = int(s % S)
+        q = rp.q(
+            v, t, run.people[j], run.people_velocities[j], headings=run.people_headings[j],
+            at_slice=int(s // S),
+        )  # fmt: skip
+        avail = np.flatnonzero(np.isfinite(q))
+        c = predicted_clearance(timed, v, avail, rp.prediction, horizon=DEFAULT_SAFETY_HORIZON)
+        taken.append(float(c[avail == a][0]))
+        best.append(float(c.max()))
+    return np.array(taken), np.array(best)
+
+
+def test_safety_masks_actions_that_pass_through_predicted_people(line):
+    timed = line  # three people stand on the straight line: rude drives through them
+    margin = DEFAULT_SAFETY_MARGIN
+    off = run_closed_loop(timed, RUDE, rng=0, react=False, safety=False)
+    on = run_closed_loop(timed, RUDE, rng=0, react=False)
+    taken, best = _decision_clearances(timed, RUDE, on)
+    # never an unsafe action where a safe one existed; the least-bad one otherwise
+    safe_exists = best >= margin
+    assert (taken[safe_exists] >= margin).all()
+    np.testing.assert_array_equal(on.no_safe_action, ~safe_exists)
+    assert (taken[~safe_exists] >= best[~safe_exists] - 1e-3).all()
+    # without the layer the rude policy chooses unsafe actions and touches people
+    taken_off, best_off = _decision_clearances(timed, RUDE, off)
+    assert np.any((taken_off < margin) & (best_off >= margin))
+    assert off.collisions >= 1 and on.collisions == 0
+    assert not np.array_equal(off.actions[: on.n_decisions], on.actions[: off.n_decisions])
+    assert on.masked.shape == (on.n_decisions,) and off.masked.sum() == 0
+    contact = timed.scene.robot_radius + timed.scene.crowd.person_radius
+    d_on = np.hypot(*(on.people - on.poses[:, None, :2]).transpose(2, 0, 1))
+    assert d_on.min() >= contact
+
+
+def test_the_plan_goes_around_standing_people(line):
+    timed = line
+    assert standing_people(timed.scene).tolist() == [0, 1, 2]
+    base = make_replanner(timed, RUDE, safety=False).base_q
+    safe = make_replanner(timed, RUDE).base_q
+    # the lethal cost lowers some controllers' values by about LETHAL_PENALTY, none rises
+    ok = np.isfinite(base)
+    assert (safe[ok] <= base[ok] + 1e-9).all()
+    assert (base[ok] - safe[ok]).max() > 0.5 * LETHAL_PENALTY
+
+
+def _ahead_scene() -> Scene:
+    """One person standing 0.65 m ahead of the robot's start, facing it."""
+    return Scene(
+        (10.0, 10.0), (1.0, 5.0, 0.0), (9.0, 5.0),
+        people=People(np.array([[1.65, 5.0]]), np.array([np.pi]), np.array([0.0])),
+        feature_names=("social", "goal_deviation", "time"), crowd=SocialForceModel(),
+    )  # fmt: skip
+
+
+def test_protective_stop_for_a_person_ahead():
+    nav = build_navigation_graph(
+        _ahead_scene(), rng=0, max_vertices=60, n_initial=45, progressbar=False
+    )
+    timed = build_timed_graph(nav, wait=False)  # no waits: a still step is a stopped one
+    off = run_closed_loop(timed, RUDE, rng=0, react=False, safety=False)
+    on = run_closed_loop(timed, RUDE, rng=0, react=False)
+    dt = timed.nav.dt
+    assert off.stopped_seconds == 0.0 and off.collisions >= 1
+    assert on.stopped_seconds > 0.0 and on.collisions == 0
+    # the robot stood still (speed 0, noise or not) exactly in the stopped steps
+    still = np.all(np.diff(on.poses[:, :2], axis=0) == 0.0, axis=1)
+    assert still.sum() == round(on.stopped_seconds / dt)
+    # it never came closer to the person than where it started
+    d = np.hypot(*(on.people[:, 0] - on.poses[:, :2]).T)
+    assert d.min() >= d[0] - 1e-9
+    assert on.no_safe_action[0]  # every action starts within the margin: the least-bad
+
+
+def test_without_safety_runs_are_the_policy_alone(airport):
+    timed = airport
+    w = behaviour_weights("rude", timed.feature_names)
+    a = run_closed_loop(timed, w, rng=5, rationality=5.0, safety=False)
+    b = run_closed_loop(
+        timed, w, rng=5, rationality=5.0, safety=False, replanner=Replanner(timed, w)
+    )
+    for name in ("times", "poses", "people", "states", "actions", "arrived", "finished"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert a.stopped_seconds == 0.0 and a.masked.sum() == 0 and not a.no_safe_action.any()
+    c = run_closed_loop(timed, w, rng=5, rationality=5.0)
+    assert c.masked.shape == (c.n_decisions,) and c.no_safe_action.shape == (c.n_decisions,)

@@ -108,6 +108,7 @@ import dataclasses
 import heapq
 import logging
 import math
+import weakref
 
 import numpy as np
 
@@ -127,6 +128,7 @@ __all__ = [
     "build_timed_graph",
     "fastest_time",
     "predict_crowd",
+    "standing_people",
 ]
 
 logger = logging.getLogger(__name__)
@@ -140,6 +142,10 @@ _JUMP = 1.0
 DEFAULT_WINDOW = 6.0
 #: Default step (s) of the crowd prediction of a re-scoring.
 DEFAULT_STEP = 0.2
+#: Reward subtracted from a controller that passes closer than ``keep_clear`` to a standing
+#: person (:class:`Replanner`): a lethal cost, far beyond any learned cost, so that the plan
+#: goes around standing people whenever it can.
+LETHAL_PENALTY = 1.0e3
 
 
 def fastest_time(nav: NavigationGraph) -> float:
@@ -1010,6 +1016,54 @@ class _Scorer:
         return out
 
 
+def _too_close(timed: TimedGraph, v, a, people, keep_clear: float) -> np.ndarray:
+    """Whether each pair's nominal poses after the first come within ``keep_clear`` (m,
+    centre to centre) of a person of ``people`` rows (one row: people who stand)."""
+    L = timed._lengths[v, a]
+    pos = people[0]  # (T or 1, P, 2)
+    T = int(L.max())
+    if pos.shape[1] == 0 or T < 2:
+        return np.zeros(v.size, dtype=bool)
+    xy = timed._pad[v, a, 1:T, :2]  # (n, T - 1, 2)
+    rows = pos[1:T] if pos.shape[0] > 1 else pos
+    d2 = np.min(np.sum((xy[:, :, None, :] - rows[None]) ** 2, axis=-1), axis=-1)
+    live = np.arange(1, T)[None, :] < L[:, None]
+    return np.any(live & (d2 < keep_clear**2), axis=1)
+
+
+#: Lethal masks (S_nav, A) of the standing people, per timed graph and keep_clear.
+_LETHAL: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def standing_people(scene) -> np.ndarray:
+    """Indices of the people who stand: no desired velocity and not in a flow."""
+    people = scene.people
+    if len(people) == 0:
+        return np.zeros(0, dtype=np.int64)
+    want = np.asarray(people.desired_velocities, dtype=np.float64)
+    still = np.hypot(want[:, 0], want[:, 1]) < 1e-9
+    for fl in scene.flows:
+        still[fl.members] = False
+    return np.flatnonzero(still)
+
+
+def _lethal(timed: TimedGraph, keep_clear: float) -> np.ndarray:
+    """``(S_nav, A)`` bool: available controllers (and waits) whose nominal poses after
+    the first come within ``keep_clear`` of a standing person (at the scene's positions)."""
+    cache = _LETHAL.setdefault(timed, {})
+    key = float(keep_clear)
+    if key in cache:
+        return cache[key]
+    idx = standing_people(timed.scene)
+    out = np.zeros((timed.n_vertices, timed.n_actions), dtype=bool)
+    if idx.size:
+        v, a = np.nonzero(timed._mask_nav)
+        rows = (timed.scene.people.positions[idx][None],)
+        out[v, a] = _too_close(timed, v, a, rows, keep_clear)
+    cache[key] = out
+    return out
+
+
 def _rescore_pairs(timed: TimedGraph, pred: CrowdPrediction, k0: int, k1: int, reach):
     """Yield ``(k, v, a, features)`` for the reachable available pairs of slices k0..k1."""
     scorer = timed._scorer
@@ -1158,15 +1212,37 @@ class Replanner:
         Seconds re-scored ahead of the decision.
     step : float, optional
         The crowd prediction's step (s); 0.2 by default.
+    keep_clear : float, optional
+        A lethal layer for the people who stand (:func:`standing_people`: no desired
+        velocity, not in a flow), in metres centre to centre: a controller (or wait) whose
+        nominal poses after its first come closer than this to a standing person (at the
+        scene's positions) costs :data:`LETHAL_PENALTY` more, in every slice, so that the
+        plan goes around them as around obstacles (the closed loop's safety layer; the
+        mask is cached per graph and distance). People who walk are left to the closed
+        loop's decision mask and protective stop. None (default): no such cost.
 
     Attributes
     ----------
     timings : dict
         Seconds spent in the last :meth:`q`: ``"predict"``, ``"score"``, ``"solve"`` and
-        ``"total"``; ``"n_pairs"``, the controllers re-scored.
+        ``"total"``; ``"n_pairs"``, the controllers re-scored, and ``"n_lethal"``, those
+        given the lethal cost (``keep_clear``).
+    prediction : CrowdPrediction or None
+        The crowd predicted by the last :meth:`q` (from its observation, covering every
+        controller of the window), for a caller that checks the decision's controllers
+        against it (the closed loop's safety layer) without predicting twice; None before
+        the first call and after a call at the goal.
     """
 
-    def __init__(self, timed: TimedGraph, w, *, window: float = DEFAULT_WINDOW, step=None):
+    def __init__(
+        self,
+        timed: TimedGraph,
+        w,
+        *,
+        window: float = DEFAULT_WINDOW,
+        step=None,
+        keep_clear: float | None = None,
+    ):
         if not isinstance(timed, TimedGraph):
             raise ParameterError(f"`timed` must be a TimedGraph, got {type(timed).__name__}")
         self.timed = timed
@@ -1175,10 +1251,18 @@ class Replanner:
         self.step = (
             DEFAULT_STEP if step is None else check_real("step", step, lower=0.0, strict=True)
         )
+        self.keep_clear = (
+            None if keep_clear is None else check_real("keep_clear", keep_clear, lower=0.0)
+        )
         K, Sn, A = timed.n_slices, timed.n_vertices, timed.n_actions
         self._R = (timed._features @ self.w).reshape(K, Sn, A)
+        self._lethal = None
+        if self.keep_clear is not None:
+            self._lethal = _lethal(timed, self.keep_clear)
+            self._R = self._R - LETHAL_PENALTY * self._lethal[None]
         self._Q, self._V = _values(timed, self._R)
         self.timings: dict[str, float] = {}
+        self.prediction: CrowdPrediction | None = None
 
     @property
     def base_q(self) -> np.ndarray:
@@ -1231,16 +1315,22 @@ class Replanner:
             k1 = max(k0, k1)
         v0 = s % timed.n_vertices
         if v0 == timed.nav.goal_vertex:
+            self.prediction = None
             self.timings = dict.fromkeys(("predict", "score", "solve"), 0.0)
-            self.timings.update(total=_time.perf_counter() - tic, n_pairs=0.0)
+            self.timings.update(total=_time.perf_counter() - tic, n_pairs=0.0, n_lethal=0.0)
             return np.zeros(timed.n_actions)
         pred = _prediction_for(timed, positions, velocities, time, k1, headings, self.step)
+        self.prediction = pred
         t1 = _time.perf_counter()
         reach = _reachable(timed, k0, k1, v0)
         R = self._R[k0 : k1 + 1].copy()
-        n_pairs = 0
+        n_pairs = n_lethal = 0
         for k, v, a, f in _rescore_pairs(timed, pred, k0, k1, reach):
             R[k - k0, v, a] = f @ self.w
+            if self._lethal is not None:
+                close = self._lethal[v, a]
+                R[k - k0, v, a] -= LETHAL_PENALTY * close
+                n_lethal += int(close.sum())
             n_pairs += v.size
         t2 = _time.perf_counter()
         K = timed.n_slices
@@ -1267,5 +1357,6 @@ class Replanner:
             "solve": t3 - t2,
             "total": t3 - tic,
             "n_pairs": float(n_pairs),
+            "n_lethal": float(n_lethal),
         }
         return Qk[v0].copy()
