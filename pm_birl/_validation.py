@@ -145,8 +145,13 @@ def is_real(value) -> bool:
 
 
 def check_weights(name: str, w, feature_names) -> np.ndarray:
-    """Reward weights ``w`` as a finite float array with one entry per feature name."""
-    w = as_finite_float_array(name, w, ndim=1, error=ParameterError)
+    """Reward weights ``w`` as a finite float array with one entry per feature name.
+
+    Always a fresh, writable copy: numba types a read-only array as another type, so a
+    caller's read-only ``w`` (e.g. an experiment's ``w_true``) would make every planner
+    kernel compile a second time (about 25 s of CPU on a cold cache) for the same values.
+    """
+    w = np.array(as_finite_float_array(name, w, ndim=1, error=ParameterError))
     check_magnitude(name, w)
     names = list(feature_names)
     if w.shape[0] != len(names):

@@ -62,3 +62,28 @@ def test_weights_too_large_for_a_finite_q_are_refused():
         pm_birl.optimal_q(world, np.array([0.0, 1e306]))
     with pytest.raises(ParameterError, match=r"`w`\[1\] = 1e\+306 is too large"):
         pm_birl.demonstrate(world, np.array([0.0, 1e306]), rng=0)
+
+
+def test_check_weights_returns_a_writable_copy():
+    w = np.array([0.5, -1.0])
+    w.setflags(write=False)  # as an experiment's w_true is
+    out = check_weights("w", w, ["f0", "f1"])
+    assert out.flags.writeable and out.flags.c_contiguous and out.dtype == np.float64
+    assert not np.shares_memory(out, w)
+    np.testing.assert_array_equal(out, w)
+
+
+def test_a_read_only_w_compiles_no_second_planner_kernel():
+    # numba types a read-only array as another type: without the copy, the planner's
+    # kernels would compile once more for a read-only w (the demo's w_true)
+    import pm_birl
+    from pm_birl.planning import kernels
+
+    world = pm_birl.GridWorld(size=3, n_features=2, seed=0)
+    w = np.array([0.3, -0.7])
+    pm_birl.optimal_q(world, w)
+    n = len(kernels.policy_iteration.signatures)
+    w.setflags(write=False)
+    pm_birl.optimal_q(world, w)
+    assert len(kernels.policy_iteration.signatures) == n
+    assert all(sig[1].mutable for sig in kernels.policy_iteration.signatures)
