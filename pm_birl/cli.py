@@ -22,7 +22,8 @@ card's ``[output] png``, if any; ``--png`` overrides both) and, with ``--json``,
 figures of :meth:`~pm_birl.experiments.ExperimentResult.to_dict`; ``fit --save PATH``
 writes the fitted result (:meth:`~pm_birl.FitResult.save`: the posterior, log likelihood
 and every other group, the diagnosis, method, seconds, the card and pm_birl's version) for
-:func:`pm_birl.load`. A navigation card
+:func:`pm_birl.load`; a grid-world fit computes its log-likelihood group only then (nothing
+that ``demo`` or ``fit`` prints or writes otherwise reads it). A navigation card
 (``models/nav-*.toml``) builds the scene's controller graph, learns the behaviour with the
 trajectory-sample likelihood and prints the generating and learned weights, the behaviour
 metrics and the cosine; its ``--json`` holds
@@ -462,6 +463,12 @@ def _save_result(result, path: Path, *, card: Path) -> Path:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # ArviZ first, while the stack is shallow and few modules are loaded: arviz_base's
+    # NumPyro converter lazy-loads jax and numpyro, and lazy_loader.load calls
+    # inspect.stack() for a module that is not installed, whose cost is (frames on the
+    # stack) x (modules loaded): 0.5-0.6 s when PyMC's and pm_birl's imports reach it
+    # deep down, a fraction of that here. Every command imports it anyway.
+    import arviz_stats  # noqa: F401
     import matplotlib
 
     matplotlib.use("Agg")
@@ -514,7 +521,11 @@ def _run(args: argparse.Namespace) -> int:
         result = run_navigation_experiment(exp, progressbar=args.progress)
         _report_navigation(result, json_path=args.json, png_path=png)
     else:
-        result = run_experiment(exp, progressbar=resolve(args.progress))
+        # the log-likelihood group only where it is kept (--save): nothing printed or
+        # written otherwise reads it, and it costs a compile (seconds on a cold cache)
+        result = run_experiment(
+            exp, progressbar=resolve(args.progress), log_likelihood=save is not None
+        )
         _report(result, json_path=args.json, png_path=png)
     if save is not None:
         print(f"wrote {_save_result(result, save, card=args.card)}")

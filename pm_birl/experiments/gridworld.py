@@ -400,7 +400,9 @@ def _data(exp: GridworldExperiment, world: GridWorld, w_true: np.ndarray, rng):
     return demonstrate(world, w_true, coverage=exp.coverage, beta=exp.expert_beta, **design)
 
 
-def run_experiment(exp: GridworldExperiment, *, progressbar: bool = False) -> ExperimentResult:
+def run_experiment(
+    exp: GridworldExperiment, *, progressbar: bool = False, log_likelihood: bool = True
+) -> ExperimentResult:
     """Build the world and data of ``exp``, fit the posterior and score it.
 
     Steps: ``GridWorld(size, n_features, slip, discount, seed)``; the true weights
@@ -418,6 +420,11 @@ def run_experiment(exp: GridworldExperiment, *, progressbar: bool = False) -> Ex
     exp : GridworldExperiment
     progressbar : bool, default False
         Show the sampler's progress bar.
+    log_likelihood : bool, default True
+        Add the ``log_likelihood`` group to the fit (:func:`pm_birl.fit`'s keyword); False
+        leaves it out (``pm-birl demo`` does: nothing it prints or writes reads it, and it
+        costs a compile, seconds on a cold cache). The trajectory likelihood's fit always
+        has it.
 
     Returns
     -------
@@ -459,7 +466,7 @@ def run_experiment(exp: GridworldExperiment, *, progressbar: bool = False) -> Ex
             model = preference_model(world, data, normalize=exp.normalize, **prior)
         else:
             model = boltzmann_model(world, data, **prior)
-        result = fit(model, method=exp.fit_method, **run)
+        result = fit(model, method=exp.fit_method, log_likelihood=log_likelihood, **run)
         idata, diagnosis = result.idata, result.diagnosis
     seconds = time.perf_counter() - start
     raw = idata["posterior"].attrs.get("sampling_time")

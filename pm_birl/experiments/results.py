@@ -96,7 +96,8 @@ class ExperimentResult:
         The fitted model (Boltzmann, preference, or the final trajectory model).
     idata : xarray.DataTree
         The fit (:attr:`pm_birl.fitting.fit.FitResult.idata`), with the groups
-        ``posterior`` and ``log_likelihood`` (MCMC: also ``sample_stats``; the trajectory
+        ``posterior`` and ``log_likelihood`` (the latter left out by
+        ``run_experiment(..., log_likelihood=False)``; MCMC: also ``sample_stats``; the trajectory
         likelihood: also ``history``). A MAP fit is one draw with
         ``posterior.attrs["point_estimate"] = True``.
     diagnosis : Diagnosis or None

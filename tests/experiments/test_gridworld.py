@@ -138,6 +138,17 @@ def test_datatree_groups(result):
     assert np.isfinite(ll.values).all()
 
 
+def test_without_the_log_likelihood_the_fit_is_the_same(result):
+    # pm-birl demo runs this way: the same draws, diagnosis and metrics, one group fewer
+    lean = run_experiment(GridworldExperiment(**TINY), log_likelihood=False)
+    assert "log_likelihood" not in lean.idata.children
+    assert {"posterior", "sample_stats"} <= set(lean.idata.children)
+    xr.testing.assert_identical(lean.idata["posterior"]["w"], result.idata["posterior"]["w"])
+    assert lean.metrics == result.metrics
+    assert lean.diagnosis.rhat_max == result.diagnosis.rhat_max
+    assert lean.summary().equals(result.summary())
+
+
 def test_world_demos_and_truth(result):
     exp = result.experiment
     assert (result.world.size, result.world.n_features, result.world.slip) == (4, 2, 0.1)
