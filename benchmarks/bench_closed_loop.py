@@ -17,7 +17,10 @@ controller graph (``build_navigation_graph(scene, rng=seed, n_initial=80)``).
 150-vertex graph with 30 moving people. Each replan is what a closed-loop decision costs
 (:meth:`pm_birl.worlds.navigation.timed.Replanner.q`): predict the crowd from its observed
 state, re-score the controllers the robot can reach within the window, solve the window
-by backward induction. The observed states are the scene's own crowd at the decision
+by backward induction, then (the safety layer of the closed loop, on by default) check
+the decision's controllers against the prediction (``predicted_clearance``; the
+replanner then also carries the standing people's lethal cost, made once per graph). The
+observed states are the scene's own crowd at the decision
 times of the polite policy's path and of random vertices at random times; each window is
 timed on them after a warm-up, reporting the median and 90th percentile of the total and
 of its parts, the controllers re-scored, and the Hz of the median.
@@ -50,11 +53,16 @@ import time
 import numpy as np
 
 from pm_birl.experiments.behaviours import behaviour_weights
-from pm_birl.experiments.closed_loop import run_closed_loop
+from pm_birl.experiments.closed_loop import (
+    DEFAULT_SAFETY_HORIZON,
+    make_replanner,
+    predicted_clearance,
+    run_closed_loop,
+)
 from pm_birl.planning import optimal_q
 from pm_birl.worlds.navigation import presets
 from pm_birl.worlds.navigation.builder import build_navigation_graph
-from pm_birl.worlds.navigation.timed import Replanner, build_timed_graph
+from pm_birl.worlds.navigation.timed import build_timed_graph
 
 BEHAVIOURS = ("polite", "sociable", "rude", "merge", "no_merge")
 
@@ -122,27 +130,42 @@ def bench_replan(seed: int, windows, n_random: int) -> None:
     rng = np.random.default_rng(seed)
     decisions = _decisions(timed, w, rng, n_random)
     states = {t: scene.at_time(t).people for _, t in decisions}
+    t0 = time.perf_counter()
+    make_replanner(timed, w)
+    print(f"replanner with the safety layer's lethal mask: {time.perf_counter() - t0:.2f} s")
     print(
-        f"{'window':>7} {'total ms':>9} {'p90':>6} {'predict':>8} {'score':>6} {'solve':>6} "
-        f"{'pairs':>6} {'Hz':>6}  load"
+        f"{'window':>7} {'safety':>6} {'total ms':>9} {'p90':>6} {'predict':>8} {'score':>6} "
+        f"{'solve':>6} {'mask':>5} {'pairs':>6} {'Hz':>6}  load"
     )
     for window in windows:
-        rp = Replanner(timed, w, window=window)
-        v, t = decisions[0]
-        rp.q(v, t, states[t].positions, states[t].velocities)  # warm-up
-        rows = []
-        for v, t in decisions:
-            p = states[t]
-            rp.q(v, t, p.positions, p.velocities, headings=p.headings)
-            rows.append(rp.timings)
-        tot = np.array([r["total"] for r in rows]) * 1e3
-        med = {k: np.median([r[k] for r in rows]) for k in ("predict", "score", "solve")}
-        pairs = np.median([r["n_pairs"] for r in rows])
-        print(
-            f"{window:>6.0f}s {np.median(tot):>9.1f} {np.percentile(tot, 90):>6.1f} "
-            f"{med['predict'] * 1e3:>8.1f} {med['score'] * 1e3:>6.1f} {med['solve'] * 1e3:>6.1f} "
-            f"{pairs:>6.0f} {1e3 / np.median(tot):>6.1f}  {_load()}"
-        )
+        for safety in (False, True):
+            rp = make_replanner(timed, w, window=window, safety=safety)
+            v, t = decisions[0]
+            rp.q(v, t, states[t].positions, states[t].velocities)  # warm-up
+            rows = []
+            for v, t in decisions:
+                p = states[t]
+                q = rp.q(v, t, p.positions, p.velocities, headings=p.headings)
+                row = dict(rp.timings, mask=0.0)
+                if safety and rp.prediction is not None:
+                    tic = time.perf_counter()
+                    avail = np.flatnonzero(np.isfinite(q))
+                    predicted_clearance(
+                        timed, v, avail, rp.prediction, horizon=DEFAULT_SAFETY_HORIZON
+                    )
+                    row["mask"] = time.perf_counter() - tic
+                row["total"] += row["mask"]
+                rows.append(row)
+            tot = np.array([r["total"] for r in rows]) * 1e3
+            med = {k: np.median([r[k] for r in rows]) for k in ("predict", "score", "solve")}
+            mask = np.median([r["mask"] for r in rows])
+            pairs = np.median([r["n_pairs"] for r in rows])
+            print(
+                f"{window:>6.0f}s {'on' if safety else 'off':>6} {np.median(tot):>9.1f} "
+                f"{np.percentile(tot, 90):>6.1f} {med['predict'] * 1e3:>8.1f} "
+                f"{med['score'] * 1e3:>6.1f} {med['solve'] * 1e3:>6.1f} {mask * 1e3:>5.1f} "
+                f"{pairs:>6.0f} {1e3 / np.median(tot):>6.1f}  {_load()}"
+            )
 
 
 def bench_fidelity(seed: int) -> None:
@@ -195,12 +218,12 @@ def bench_runs(seed: int, n_runs: int) -> None:
     print(
         f"{'behaviour':>10} {'runs':>5} {'reached':>8} {'collisions':>11} {'obstacle':>9} "
         f"{'T s (med)':>10} "
-        f"{'wall s/run':>11} {'wall/sim s':>11} {'replan ms':>10}  load"
+        f"{'wall s/run':>11} {'wall/sim s':>11} {'replan ms':>10} {'stopped s':>9}  load"
     )
     behaviours = BEHAVIOURS if SCENE["kind"] == "airport" else (*BEHAVIOURS, "slipstream")
     for beh in behaviours:
         w = _weights(beh, nav.feature_names)
-        rp = Replanner(timed, w)
+        rp = make_replanner(timed, w)
         rng = np.random.default_rng(seed)
         runs, walls = [], []
         for _ in range(n_runs):
@@ -213,7 +236,8 @@ def bench_runs(seed: int, n_runs: int) -> None:
             f"{beh:>10} {n_runs:>5} {np.mean([r.reached for r in runs]):>8.0%} "
             f"{sum(r.collisions for r in runs):>11} {sum(r.obstacle_contacts for r in runs):>9} "
             f"{np.median([r.duration for r in runs]):>10.1f} {np.mean(walls):>11.2f} "
-            f"{sum(walls) / sim:>11.3f} {1e3 * np.median(replan):>10.1f}  {_load()}"
+            f"{sum(walls) / sim:>11.3f} {1e3 * np.median(replan):>10.1f} "
+            f"{np.median([r.stopped_seconds for r in runs]):>9.1f}  {_load()}"
         )
 
 

@@ -407,6 +407,15 @@ DISTANCE_METRICS: tuple[str, ...] = tuple(
 )
 
 
+def _stopped(runs) -> dict[str, float | None]:
+    """Seconds of the safety layer's protective stops over runs: median and total."""
+    sec = np.array([r.stopped_seconds for r in runs], dtype=np.float64)
+    return {
+        "median": json_float(np.median(sec)) if sec.size else None,
+        "total": float(sec.sum()),
+    }
+
+
 def _summary_table(rows):
     """Median and 90% interval of each metric over runs (a runs x metrics table).
 
@@ -593,6 +602,8 @@ class BehaviourOutcome:
                 "total": int(self.collisions.sum()),
                 "runs_with_collision": int((self.collisions > 0).sum()),
             },
+            "timed_out": int(sum(r.timed_out for r in self.runs)),
+            "stopped_seconds": _stopped(self.runs),
             "metrics": _interval_dict(self.summary),
             "weights": {
                 str(f): {k: (bool(v) if k == "covered" else json_float(v)) for k, v in r.items()}
@@ -691,6 +702,9 @@ class AirportResult:
             b: {
                 "success_rate": json_float(ref.metrics["success"].mean()),
                 "n_runs": len(ref.runs),
+                "collisions": int(sum(r.collisions for r in ref.runs)),
+                "timed_out": int(sum(r.timed_out for r in ref.runs)),
+                "stopped_seconds": _stopped(ref.runs),
                 "weights": [float(x) for x in ref.weights],
                 "metrics": _interval_dict(ref.summary),
             }

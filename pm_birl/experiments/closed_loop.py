@@ -32,26 +32,39 @@ The safety layer
 A robot's navigation stack does not rely on its cost function alone to keep off people:
 the local planner has a hard collision layer. With ``safety=True`` (the default) the run
 models one, the same for every policy (experts, references, learned policies), between
-the learned reward and the wheels; the reward chooses *among safe motions*:
+the learned reward and the wheels, so that the reward chooses *among safe motions*. Its
+distance is ``keep = robot_radius + person_radius + safety_margin`` (centre to centre;
+contact is at ``robot_radius + person_radius``, 0.6 m in the airport; ``safety_margin``
+0.1 m by default):
 
-* **At each decision** every available action's nominal trajectory (``timed.trajectory``;
-  a wait: the robot's actual position held for the wait) is checked against the crowd the
+* **Standing people are obstacles in the plan.** The replanner
+  (:func:`make_replanner`, ``Replanner(keep_clear=keep)``) charges a lethal cost
+  (:data:`~pm_birl.worlds.navigation.timed.LETHAL_PENALTY`) to every controller and wait
+  that comes within ``keep`` of a person who stands (no desired velocity, not in a flow),
+  in every slice, so the plan goes around them, as a costmap's lethal cells make a
+  planner go around obstacles. (Masking them only at the decision made the robot wait
+  in front of a standing group for ever: its values still planned to pass through it a
+  wait later.)
+* **At each decision**, every available controller's nominal trajectory
+  (``timed.trajectory``) is checked against the crowd the
   :class:`~pm_birl.worlds.navigation.timed.Replanner` has just predicted for its window
-  (``Replanner.prediction``, not predicted again): pose ``j`` of the trajectory, at
-  ``t + j dt``, against the predicted people at that time (both prediction rows around
-  it; pose 0, the present, which no choice changes, is left out). Its *clearance* is the
-  smallest centre distance minus the contact distance ``robot_radius + person_radius``
-  (:func:`predicted_clearance`). An action whose clearance is below ``safety_margin`` is
-  masked (``Q = -inf``) before the choice (optimal or Boltzmann). If no action is safe,
-  the **least-bad** actions are kept: those of the largest clearance (within 1 mm; often
-  the wait, or a controller that moves away), chosen among by ``Q`` as usual.
+  (``Replanner.prediction``, not predicted again) over its first ``safety_horizon``
+  seconds (2 s by default): :func:`predicted_clearance`, the smallest distance to a
+  predicted person *ahead* of a pose, minus contact. A controller whose clearance is below
+  ``safety_margin`` is masked (``Q = -inf``) before the choice (optimal or Boltzmann). A
+  wait does not move the robot and is passively safe. If no action is safe (no wait
+  available), the **least-bad** actions are kept: those of the largest clearance (within
+  1 mm), chosen among by ``Q`` as usual. People beside and behind the robot are theirs to
+  avoid (they react to it; the prediction does not model that): checking them, and
+  checking whole controllers, masked every way into the airport's flow and the robots
+  timed out (measured: ``docs/navigation.md``).
 * **While driving**, a protective stop: at every step of ``dt``, if a person *ahead* of the
   robot (in the half-plane in front of it, in the direction it is about to drive) is, or
   would be after the step (the person at their velocity, the robot at its command),
-  within ``robot_radius + person_radius + safety_margin`` of the robot's centre, the
-  robot's speed is set to 0 for that step (it may still turn). ``stopped_seconds`` counts
-  that time. A controller that stays stopped runs out of its ``max_duration`` like any
-  that does not arrive, and the robot replans from the nearest vertex.
+  within ``keep`` of the robot's centre, the robot's speed is set to 0 for that step (it
+  may still turn). ``stopped_seconds`` counts that time. A controller that stays stopped
+  runs out of its ``max_duration`` like any that does not arrive, and the robot replans
+  from the nearest vertex.
 
 The people still move and may walk into the robot, stopped or not: collisions and
 time-outs are counted as before. With ``safety=False`` the runs are exactly those without
@@ -115,7 +128,7 @@ logger = logging.getLogger(__name__)
 
 #: Metres kept beyond contact by the safety layer (decisions and the protective stop).
 DEFAULT_SAFETY_MARGIN = 0.1
-#: Seconds of each action checked against the predicted crowd at a decision.
+#: Seconds of each controller checked against the predicted crowd at a decision.
 DEFAULT_SAFETY_HORIZON = 2.0
 #: Clearances within this of the largest are equally least-bad (m).
 _LEAST_BAD_TOL = 1e-3

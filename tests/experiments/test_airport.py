@@ -55,6 +55,8 @@ def test_defaults_and_round_trip():
             r"`advi_steps` = 10 does not apply to .*nuts",
         ),
         ({"wobble": 1}, r"AirportExperiment has no setting `wobble`"),
+        ({"safety": 1}, r"`safety` must be true or false"),
+        ({"safety_margin": -0.1}, r"`safety_margin` must be a finite number >= 0"),
     ],
 )
 def test_bad_settings_name_the_field(kwargs, match):
@@ -212,6 +214,8 @@ def test_tiny_card_writes_the_closed_loop_figures(tiny_run):
     assert list(data["behaviours"]) == ["rude"]
     rude = data["behaviours"]["rude"]
     assert rude["n_runs"] == 3
+    assert 0 <= rude["timed_out"] <= 3 and rude["stopped_seconds"]["total"] >= 0.0
+    assert data["references"]["direct"]["collisions"] >= 0
     # the share of the 3 runs that succeeded: a whole number of runs
     assert rude["success_rate"] * 3 == pytest.approx(round(rude["success_rate"] * 3))
     assert set(rude["metrics"]) == set(CLOSED_LOOP_METRIC_NAMES)
