@@ -21,6 +21,7 @@ LAYERS = {
     "_validation": 1,
     "_numba_cache": 1,
     "_progress": 1,
+    "_blas": 1,
     "mdp": 2,
     "planning": 3,
     "ops": 4,

@@ -8,6 +8,8 @@ import numpy as np
 import pymc as pm
 import xarray as xr
 
+from pm_birl._blas import single_blas_thread
+
 __all__ = ["fit_map"]
 
 logger = logging.getLogger(__name__)
@@ -65,13 +67,14 @@ def fit_map(model: pm.Model, random_seed, progressbar: bool, kwargs: dict) -> xr
     record = _PathRecorder(model) if "callback" not in kwargs and "vars" not in kwargs else None
     if record is not None and record.ok:
         kwargs["callback"] = record
-    idata = pm.find_MAP(
-        model=model,
-        random_seed=random_seed,
-        progressbar=progressbar,
-        return_inferencedata=True,
-        **kwargs,
-    )
+    with single_blas_thread():  # L-BFGS-B's tiny BLAS calls: see pm_birl._blas
+        idata = pm.find_MAP(
+            model=model,
+            random_seed=random_seed,
+            progressbar=progressbar,
+            return_inferencedata=True,
+            **kwargs,
+        )
     if record is not None and record.ok and record.path:
         path = np.stack(record.path)
         idata["optimization"] = xr.DataTree(

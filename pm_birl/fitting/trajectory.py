@@ -25,6 +25,7 @@ import pytensor
 import scipy.optimize
 import xarray as xr
 
+from pm_birl._blas import single_blas_thread
 from pm_birl._progress import progress_bar, resolve, suspended
 from pm_birl._validation import check_int, check_positive
 from pm_birl.data.demonstrations import Demonstrations, check_trajectories
@@ -116,9 +117,10 @@ class _MAP:
             lp, g = self.fn(*self._split(x))
             return -float(lp), -np.asarray(g, dtype=np.float64)
 
-        res = scipy.optimize.minimize(
-            objective, x0, jac=True, method="L-BFGS-B", options=self.options
-        )
+        with single_blas_thread():  # L-BFGS-B's tiny BLAS calls: see pm_birl._blas
+            res = scipy.optimize.minimize(
+                objective, x0, jac=True, method="L-BFGS-B", options=self.options
+            )
         values = dict(zip(self.names, self.constrained(*self._split(res.x)), strict=True))
         return res, values
 
