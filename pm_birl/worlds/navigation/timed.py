@@ -1225,8 +1225,7 @@ class Replanner:
     ----------
     timings : dict
         Seconds spent in the last :meth:`q`: ``"predict"``, ``"score"``, ``"solve"`` and
-        ``"total"``; ``"n_pairs"``, the controllers re-scored, and ``"n_lethal"``, those
-        given the lethal cost (``keep_clear``).
+        ``"total"``; ``"n_pairs"``, the controllers re-scored.
     prediction : CrowdPrediction or None
         The crowd predicted by the last :meth:`q` (from its observation, covering every
         controller of the window), for a caller that checks the decision's controllers
@@ -1317,20 +1316,18 @@ class Replanner:
         if v0 == timed.nav.goal_vertex:
             self.prediction = None
             self.timings = dict.fromkeys(("predict", "score", "solve"), 0.0)
-            self.timings.update(total=_time.perf_counter() - tic, n_pairs=0.0, n_lethal=0.0)
+            self.timings.update(total=_time.perf_counter() - tic, n_pairs=0.0)
             return np.zeros(timed.n_actions)
         pred = _prediction_for(timed, positions, velocities, time, k1, headings, self.step)
         self.prediction = pred
         t1 = _time.perf_counter()
         reach = _reachable(timed, k0, k1, v0)
         R = self._R[k0 : k1 + 1].copy()
-        n_pairs = n_lethal = 0
+        n_pairs = 0
         for k, v, a, f in _rescore_pairs(timed, pred, k0, k1, reach):
             R[k - k0, v, a] = f @ self.w
             if self._lethal is not None:
-                close = self._lethal[v, a]
-                R[k - k0, v, a] -= LETHAL_PENALTY * close
-                n_lethal += int(close.sum())
+                R[k - k0, v, a] -= LETHAL_PENALTY * self._lethal[v, a]
             n_pairs += v.size
         t2 = _time.perf_counter()
         K = timed.n_slices
@@ -1357,6 +1354,5 @@ class Replanner:
             "solve": t3 - t2,
             "total": t3 - tic,
             "n_pairs": float(n_pairs),
-            "n_lethal": float(n_lethal),
         }
         return Qk[v0].copy()
