@@ -1,14 +1,16 @@
 """The busy-airport card per seed against the issue's targets, and what narrows the
 social-disturbance cost's interval.
 
-``python benchmarks/bench_airport.py [--seeds 5] [--card models/airport.toml]`` runs the
-card's :class:`~pm_birl.experiments.airport.AirportExperiment` (all five behaviours) once
-per seed and prints one row per behaviour and seed: whether its own expert's closed-loop
-metrics are the nearest (``matched``), the closed-loop success rate of the policies of
-posterior draws, the cosine of the posterior mean to the generating weights, the posterior's
-diagnosis and the seconds; then per behaviour the targets (own expert matched best on >= 4
-of 5 seeds, >= 95% closed-loop success, median cosine >= 0.9) and each seed's card wall
-time against 10 minutes, with the load average (2 shared cores: read times with it).
+``python benchmarks/bench_airport.py [--seeds 5] [--first-seed 0] [--card CARD]`` runs the
+card's (default ``models/airport.toml``)
+:class:`~pm_birl.experiments.airport.AirportExperiment` (all five behaviours) once per seed
+(seeds ``first-seed`` on) and prints one row per behaviour and seed: whether its own
+expert's closed-loop metrics are the nearest (``matched``), the closed-loop success rate of
+the policies of posterior draws, the cosine of the posterior mean to the generating
+weights, the posterior's diagnosis and the seconds; then per behaviour the targets (own
+expert matched best on >= 4 of 5 seeds, >= 95% closed-loop success, median cosine >= 0.9)
+and each seed's card wall time against 10 minutes, with the load average (2 shared cores:
+read times with it).
 
 ``--references`` instead runs only the references of every compared behaviour (the card's
 ``n_expert_runs`` closed-loop runs of the generating weights, the same runs as the card's)
@@ -70,7 +72,7 @@ def references(args) -> None:
         f"{'T med':>6} {'horizon':>7}  collisions per run"
     )
     totals: dict[str, list] = {}
-    for seed in range(args.seeds):
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
         t = time.perf_counter()
         load_before = _load()
         timed, refs = airport_references(exp0.replace(seed=seed))
@@ -109,7 +111,7 @@ def targets(args) -> None:
     )
     rows: dict[str, list] = {b: [] for b in exp0.behaviours}
     walls = []
-    for seed in range(args.seeds):
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
         load_before = _load()
         t = time.perf_counter()
         result = run_airport_experiment(exp0.replace(seed=seed), progressbar=False)
@@ -190,6 +192,7 @@ def narrowing(args) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--first-seed", type=int, default=0, help="seeds from this one on")
     parser.add_argument("--card", type=Path, default=ROOT / "models" / "airport.toml")
     parser.add_argument(
         "--narrowing", action="store_true", help="the social cost's interval table instead"
