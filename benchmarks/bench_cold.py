@@ -79,6 +79,7 @@ class _Listener(event.Listener):
     def on_end(self, ev):
         f = ev.data["dispatcher"].py_func
         _pop(f.__qualname__, f.__module__ or "", "jit")
+        records[-1]["args"] = str(ev.data["args"])
 
 event.register("numba:compile", _Listener())
 _uncached = ccallback.CFunc._compile_uncached
@@ -128,14 +129,20 @@ def _kind(record: dict) -> str:
 
 
 def _summarise(compiles: list[dict]) -> dict:
-    """Count and seconds per kind (outermost compiles' wall; nested ones' own time)."""
+    """Count and seconds per kind (outermost compiles' wall; nested ones' own time), and
+    pm_birl's kernels compiled for more than one signature (each is a full compile)."""
     out: dict[str, dict] = {}
+    signatures: dict[str, int] = {}
     for r in compiles:
         row = out.setdefault(_kind(r), {"count": 0, "self_seconds": 0.0})
         row["count"] += 1
         row["self_seconds"] += r["self"]
+        if _kind(r) == "pm_birl kernels":
+            key = f"{r['module']}.{r['name']}"
+            signatures[key] = signatures.get(key, 0) + 1
     total = sum(r["seconds"] for r in compiles if r["depth"] == 0)
-    return {"by_kind": out, "total_seconds": total, "count": len(compiles)}
+    repeated = {k: n for k, n in signatures.items() if n > 1}
+    return {"by_kind": out, "total_seconds": total, "count": len(compiles), "repeated": repeated}
 
 
 def _run_demo(python: str, env: dict, workdir: Path, label: str) -> dict:
@@ -205,6 +212,9 @@ def _report(run: dict) -> None:
     print(f"        numba compiled {s['count']} functions in {s['total_seconds']:.1f} s:")
     for kind, row in sorted(s["by_kind"].items()):
         print(f"          {kind:26s} {row['count']:4d}  {row['self_seconds']:6.1f} s")
+    if s["repeated"]:
+        n = sum(s["repeated"].values()) - len(s["repeated"])
+        print(f"        pm_birl kernels of 2+ signatures: {len(s['repeated'])} ({n} extra)")
     slow = sorted(run["compiles"], key=lambda r: -r["self"])[:8]
     for r in slow:
         print(f"          {r['self']:6.2f} s  {r['module']}.{r['name']} ({r['kind']})")

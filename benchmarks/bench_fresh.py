@@ -4,6 +4,11 @@ Run from the repository root::
 
     python benchmarks/bench_fresh.py              # 3 repeats of each case
     python benchmarks/bench_fresh.py --repeats 5 --json out.json
+    python benchmarks/bench_fresh.py --cases demo --tree /tmp/clone   # a clone's pm_birl
+
+``--tree PATH`` runs every case with ``PYTHONPATH=PATH`` (e.g. ``git clone -q . /tmp/clone``
+of the commit to measure): in a working tree that others edit, an edit to any numba module
+moves pm_birl's kernels to a new cache folder, and the next run is a cold one.
 
 Each case runs in its own fresh interpreter (numba's and PyTensor's disk caches warm, as on
 any second run: one untimed warm-up run of each case fills them) and times, inside it, the
@@ -17,7 +22,8 @@ call a user makes after building the model, ``4 chains x (1000 + 1000)`` draws:
   with the C wrappers loaded from the disk cache;
 * ``pm_birl.fit``: ``pm_birl.fit(model)`` with its defaults (the same sampler settings, plus
   the log-likelihood group and the diagnosis);
-* ``demo``: ``pm-birl demo`` end to end (interpreter start and imports included).
+* ``demo``: ``pm-birl demo`` end to end (interpreter start and imports included), with
+  its CPU seconds (user + system, the figure less disturbed by a busy machine).
 
 It prints, per case, the median and the range of the wall seconds, the bulk ESS of ``w``
 per wall second (compile included), and the load: the load average and the cores that other
@@ -100,17 +106,30 @@ def _child_ticks() -> int:
     return int((t.children_user + t.children_system) * os.sysconf("SC_CLK_TCK"))
 
 
-def _run_case(name: str) -> dict:
+def _env(tree: Path | None) -> dict | None:
+    """The environment of a case: ``PYTHONPATH`` at ``tree`` if given."""
+    if tree is None:
+        return None
+    return dict(os.environ) | {"PYTHONPATH": str(tree)}
+
+
+def _run_case(name: str, tree: Path | None = None) -> dict:
     code = _PRELUDE + CASES[name] + _EPILOGUE
     out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=tree or ROOT,
+        env=_env(tree),
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _run_demo() -> dict:
+def _run_demo(tree: Path | None = None) -> dict:
     exe = shutil.which("pm-birl", path=str(Path(sys.executable).parent)) or "pm-birl"
     with tempfile.TemporaryDirectory() as tmp:
+        cpu = os.times()
         start = time.perf_counter()
         subprocess.run(
             [exe, "demo", "--json", str(Path(tmp) / "demo.json")],
@@ -118,9 +137,12 @@ def _run_demo() -> dict:
             text=True,
             check=True,
             cwd=tmp,
+            env=_env(tree),
         )
         seconds = time.perf_counter() - start
-    return {"seconds": seconds, "ess": float("nan")}
+        after = os.times()
+    used = after.children_user + after.children_system - cpu.children_user - cpu.children_system
+    return {"seconds": seconds, "ess": float("nan"), "cpu_seconds": used}
 
 
 def main() -> None:
@@ -128,11 +150,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--cases", nargs="+", default=[*CASES, "demo"])
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--tree", type=Path, help="run the pm_birl of this tree (PYTHONPATH)")
     args = parser.parse_args()
-    print(f"fresh-process fits, {args.repeats} repeats, {os.cpu_count()} cores")
+    tree = None if args.tree is None else args.tree.resolve()
+    where = "" if tree is None else f", the pm_birl of {tree}"
+    print(f"fresh-process fits, {args.repeats} repeats, {os.cpu_count()} cores{where}")
     rows = {}
     for name in args.cases:
-        run = _run_demo if name == "demo" else (lambda n=name: _run_case(n))
+        run = (lambda: _run_demo(tree)) if name == "demo" else (lambda n=name: _run_case(n, tree))
         run()  # warm-up: fills the disk caches, untimed
         load0 = os.getloadavg()[0]
         busy0, total0 = _cpu_ticks()
@@ -150,6 +175,10 @@ def main() -> None:
             "other_cores_busy": others,
         }
         eps = "" if np.isnan(ess).all() else f", bulk ESS/s {np.median(ess / seconds):.0f}"
+        if "cpu_seconds" in runs[0]:
+            cpu = [r["cpu_seconds"] for r in runs]
+            rows[name]["cpu_seconds"] = cpu
+            eps += f", CPU {np.median(cpu):.2f} s"
         print(
             f"  {name:15s} {np.median(seconds):6.2f} s (range {seconds.min():.2f}-"
             f"{seconds.max():.2f}){eps}; load {load0:.2f}, others kept {others:.2f} cores busy"
