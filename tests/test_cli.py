@@ -76,6 +76,22 @@ def test_demo(tmp_path, capsys):
     assert "w[f3]" in printed and "Diagnosis:" in printed
 
 
+def test_demo_computes_no_log_likelihood(tmp_path, monkeypatch, capsys):
+    # nothing the demo prints or writes reads the group: it is not computed (a compile)
+    import pymc as pm
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("pm-birl demo computed the log-likelihood group")
+
+    monkeypatch.setattr(pm, "compute_log_likelihood", refuse)
+    out, png = tmp_path / "demo.json", tmp_path / "demo.png"
+    argv = ["demo", "--draws", "20", "--tune", "20", "--chains", "2", "--json", str(out)]
+    assert main([*argv, "--png", str(png)]) == 0
+    assert _check_json(out)["experiment"]["draws"] == 20
+    assert png.read_bytes()[:8] == PNG_SIGNATURE
+    assert "w[f3]" in capsys.readouterr().out
+
+
 def _one_line_error(capsys, pattern):
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
