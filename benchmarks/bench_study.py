@@ -17,10 +17,11 @@ expert trajectories of 20 steps, beta 5, NUTS with 4 chains x (1000 + 1000)):
 
 Each run starts from an empty study directory, on a fresh ``LocalCluster`` (its start-up,
 the workers' imports and every compilation are inside the wall time), and prints the wall
-time, the compilations, the sum of the tasks' compile and fit seconds, the speed-up of 2
-workers over 1, and the load: the load average before and after, and the cores that other
-processes kept busy during the run (from ``/proc/stat``). Nothing is asserted: targets are
-reported as met or not.
+time, the compilations, the sum of the tasks' compile and fit seconds, each method's task
+seconds (sum, median, slowest configuration), the speed-up of 2 workers over 1, and the
+load: the load average before and after, and the cores that other processes kept busy
+during the run (from ``/proc/stat``). Nothing is asserted: targets are reported as met or
+not.
 """
 
 from __future__ import annotations
@@ -83,6 +84,18 @@ def run(study, workers: int) -> dict:
         "task_s": float(ok["seconds"].sum()),
         "rhat_ge_1.01": float((mcmc["r_hat_max"] >= 1.01).mean()) if len(mcmc) else float("nan"),
         "median_nevd": {m: float(np.median(g["nevd"])) for m, g in ok.groupby("method")},
+        "seconds_by_method": {
+            m: {
+                "sum": float(g["seconds"].sum()),
+                "median": float(g["seconds"].median()),
+                "max": float(g["seconds"].max()),
+                "slowest": {
+                    str(k): float(v)
+                    for k, v in g.loc[g["seconds"].idxmax(), ["n_features", "coverage"]].items()
+                },
+            }
+            for m, g in ok.groupby("method")
+        },
         "load_before": load_before,
         "load_after": os.getloadavg()[0],
         "other_cores_busy": others,
@@ -118,6 +131,12 @@ def main() -> None:
             f"tasks {r['task_s']:.1f} s; R-hat >= 1.01 in {r['rhat_ge_1.01']:.1%} of MCMC runs"
         )
         print(f"    median nEVD by method: {r['median_nevd']}")
+        for m, t in r["seconds_by_method"].items():
+            slow = ", ".join(f"{k} {v}" for k, v in t["slowest"].items())
+            print(
+                f"    {m}: tasks {t['sum']:.1f} s in all, median {t['median']:.2f} s, "
+                f"slowest {t['max']:.1f} s ({slow})"
+            )
         print(
             f"    load average {r['load_before']:.2f} -> {r['load_after']:.2f}; other "
             f"processes kept {r['other_cores_busy']:.2f} cores busy"
