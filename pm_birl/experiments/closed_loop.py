@@ -34,8 +34,8 @@ the local planner has a hard collision layer. With ``safety=True`` (the default)
 models one, the same for every policy (experts, references, learned policies), between
 the learned reward and the wheels, so that the reward chooses *among safe motions*. Its
 distance is ``keep = robot_radius + person_radius + safety_margin`` (centre to centre;
-contact is at ``robot_radius + person_radius``, 0.6 m in the airport; ``safety_margin``
-0.1 m by default):
+contact is at ``robot_radius + person_radius``, 0.25 + 0.3 = 0.55 m in the airport;
+``safety_margin`` 0.1 m by default):
 
 * **Standing people are obstacles in the plan.** The replanner
   (:func:`make_replanner`, ``Replanner(keep_clear=keep)``) charges a lethal cost
