@@ -15,10 +15,19 @@ element by element, so ``pm.set_data`` or a second world in the same graph can n
 another world's policy), the policy and its successor features. When all slots are taken
 the least recently used entry is replaced.
 
+An entry of a world of at most ``dense_max_states`` states also holds a **memo** of the
+last :func:`memo_slots` policies that policy iteration evaluated in it, with their
+successor features (:func:`~pm_birl.planning.kernels.memo_warm_start`): along a sampler's
+path the optimal policy moves back and forth between a few policies, and one met before
+costs a look-up instead of a dense solve. The dense solve depends on the policy alone, so
+the memo changes no result, to the bit.
+
 Memory layout (8-byte words). Directory (int64): ``[n_slots, clock, hits, misses,
-policy_steps, 0, 0, 0, slot addresses...]``. Entry (float64): a header ``[n_words,
-last_used, S, A, K, nnz, discount, 0]`` followed by ``indptr, indices, probs, features,
-action_mask, terminal, pi, psi`` (integers stored exactly as float64).
+policy_steps, memo_found, solves, 0, slot addresses...]``. Entry (float64): a header
+``[n_words, last_used, S, A, K, nnz, discount, n_memo]`` followed by ``indptr, indices,
+probs, features, action_mask, terminal, pi, psi`` (integers stored exactly as float64),
+then the memo: ``n_memo`` rows ``[stamp, hash, pi]`` and ``n_memo`` successor features
+``psi``.
 """
 
 from __future__ import annotations
@@ -45,6 +54,7 @@ from pm_birl.planning.kernels import (
     SolverSettings,
     greedy,
     mask_unavailable,
+    memo_warm_start,
     policy_iteration,
     warm_start,
 )
@@ -57,6 +67,8 @@ __all__ = [
     "register_symbol",
     "solve",
     "cache_stats",
+    "memo_stats",
+    "memo_slots",
     "clear_cache",
     "check_world",
     "raise_world_error",
@@ -67,6 +79,13 @@ _DIR_HEADER = 8
 _ENTRY_HEADER = 8
 #: Gauss-Seidel sweeps per evaluation and improvement steps per solve of the Op's planner.
 _MAX_ITER, _MAX_POLICY_ITER = 1_000_000, 100_000
+
+#: Most policies memoised per entry of a dense world, and most float64 words of one memo
+#: (2 MiB): ``memo_slots`` takes the fewer. Measured along PyMC NUTS paths of the survey's
+#: 8x8 BIRL fits (docs/study.md): a memo of 8 / 16 / 32 / 64 answered 29 / 44 / 59 / 74%
+#: of the evaluations at 4 features and 25% coverage (10 / 16 / 22 / 29% at 8 features),
+#: 95-96% at 100% coverage; a look-up costs a hash of ``pi`` and one compare per slot.
+_MEMO_SLOTS, _MEMO_MAX_WORDS = 64, 1 << 18
 
 _jit = numba.njit(cache=True, nogil=True)
 
@@ -133,6 +152,26 @@ def _offsets(S, A, K, nnz):
 
 
 @_jit
+def memo_slots(S, A, K, dense_max):
+    """Policies memoised in the cache entry of a world of shape ``(S, A, K)``: 0 (no memo)
+    above ``dense_max`` states or where fewer than 2 fit in ``_MEMO_MAX_WORDS`` words."""
+    if S > dense_max:
+        return 0
+    n = min(_MEMO_SLOTS, _MEMO_MAX_WORDS // (2 + S + S * A * K))
+    return n if n >= 2 else 0
+
+
+@_jit
+def _memo_views(addr, S, A, K, nnz, n_memo):
+    """The memo of the entry at ``addr``: ``meta (n_memo, 2 + S)``, ``psi (n_memo, S, A, K)``."""
+    total = _offsets(S, A, K, nnz)[8]
+    meta = _tls.f64_view(addr + 8 * total, n_memo * (2 + S)).reshape((n_memo, 2 + S))
+    o_mpsi = total + n_memo * (2 + S)
+    mpsi = _tls.f64_view(addr + 8 * o_mpsi, n_memo * S * A * K).reshape((n_memo, S, A, K))
+    return meta, mpsi
+
+
+@_jit
 def _matches(e, m):
     S, A, K = m.features.shape
     nnz = m.indices.shape[0]
@@ -173,12 +212,14 @@ def _find(d, m):
 
 
 @_jit
-def _store(d, slot, clock, m, pi, psi):
+def _store(d, slot, clock, m, pi, psi, n_memo):
     S, A, K = m.features.shape
     nnz = m.indices.shape[0]
     o_indptr, o_indices, o_probs, o_feat, o_mask, o_term, o_pi, o_psi, total = _offsets(
         S, A, K, nnz
     )
+    total += n_memo * (2 + S + S * A * K)
+    same_world = slot >= 0  # the slot holds this world (found by _find): keep it and its memo
     if slot < 0:
         oldest = clock + 1
         for i in range(d[0]):
@@ -194,12 +235,23 @@ def _store(d, slot, clock, m, pi, psi):
     if addr != 0 and _tls.f64_view(addr, _ENTRY_HEADER)[0] != total:
         _tls.release(addr)
         addr = 0
+        same_world = False
     if addr == 0:
         addr = _tls.alloc(total)
         d[_DIR_HEADER + slot] = addr
         if addr == 0:
             return
     e = _tls.f64_view(addr, total)
+    if same_world:
+        e[1] = clock
+        i = 0
+        for s in range(S):
+            e[o_pi + s] = pi[s]
+            for a in range(A):
+                for k in range(K):
+                    e[o_psi + i] = psi[s, a, k]
+                    i += 1
+        return
     e[0] = total
     e[1] = clock
     e[2] = S
@@ -207,6 +259,10 @@ def _store(d, slot, clock, m, pi, psi):
     e[4] = K
     e[5] = nnz
     e[6] = m.discount
+    e[7] = n_memo
+    if n_memo > 0:  # a new world: an empty memo
+        meta, _ = _memo_views(addr, S, A, K, nnz, n_memo)
+        meta[:, 0] = 0.0
     for i in range(S * A + 1):
         e[o_indptr + i] = m.indptr[i]
     for j in range(nnz):
@@ -288,19 +344,31 @@ def _solve(key, use_cache, m, w, dense_max, tol):
             return np.empty((0, 0)), np.empty((0, 0, 0)), False, code
     d[1] += 1
     clock = d[1]
+    n_memo = memo_slots(S, A, K, dense_max)
     if slot >= 0:
         pi0, psi0 = _load(d, slot, m)
-        pi, psi, Q, steps = warm_start(m, w, pi0, psi0, settings)
+        addr = d[_DIR_HEADER + slot]
+        if n_memo > 0 and _tls.f64_view(addr, _ENTRY_HEADER)[7] == n_memo:
+            meta, mpsi = _memo_views(addr, S, A, K, m.indices.shape[0], n_memo)
+            pi, psi, Q, steps, solved, found = memo_warm_start(
+                m, w, pi0, psi0, settings, meta, mpsi
+            )
+            d[5] += found
+        else:
+            pi, psi, Q, steps = warm_start(m, w, pi0, psi0, settings)
+            solved = steps
         if steps == 0:
-            _tls.f64_view(d[_DIR_HEADER + slot], _ENTRY_HEADER)[1] = clock
+            _tls.f64_view(addr, _ENTRY_HEADER)[1] = clock
             d[2] += 1
             return mask_unavailable(m, Q, 0.0), psi, True, 0
     else:
         pi, psi, Q, steps = policy_iteration(m, w, _myopic_policy(m, w), settings)
+        solved = steps
     d[3] += 1
     d[4] += steps
-    _store(d, slot, clock, m, pi, psi)
-    return mask_unavailable(m, Q, 0.0), psi, False, 0
+    d[6] += solved
+    _store(d, slot, clock, m, pi, psi, n_memo)
+    return mask_unavailable(m, Q, 0.0), psi, True, 0
 
 
 @_jit
@@ -342,6 +410,17 @@ def _stats(key):
         if d[_DIR_HEADER + i] != 0:
             used += 1
     return d[2], d[3], d[4], used
+
+
+@_jit
+def _memo_stats(key):
+    if key < 0:
+        return 0, 0
+    addr = _tls.tls_get(key)
+    if addr == 0:
+        return 0, 0
+    d = _tls.i64_view(addr, _DIR_HEADER + N_SLOTS)
+    return d[5], d[6]
 
 
 @_jit
@@ -452,6 +531,20 @@ def cache_stats() -> dict[str, int]:
         "policy_steps": int(steps),
         "entries": int(used),
     }
+
+
+def memo_stats() -> dict[str, int]:
+    """Evaluations of policy iteration in the calling thread's cache, by how they were done.
+
+    Returns
+    -------
+    dict
+        ``solves`` (policies evaluated by a solve, in the cache's misses) and ``memo_hits``
+        (policies answered by the memo of a dense world's entry instead,
+        :func:`~pm_birl.planning.kernels.memo_warm_start`). Reset by :func:`clear_cache`.
+    """
+    found, solves = _memo_stats(key())
+    return {"solves": int(solves), "memo_hits": int(found)}
 
 
 def clear_cache() -> None:

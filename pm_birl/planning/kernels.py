@@ -66,6 +66,9 @@ __all__ = [
     "q_from_psi",
     "mask_unavailable",
     "tie_tolerance",
+    "policy_hash",
+    "memo_evaluate",
+    "memo_warm_start",
 ]
 
 _jit = numba.njit(cache=True, nogil=True)
@@ -365,3 +368,145 @@ def warm_start(m, w, pi, psi, settings):
     pi1 = pi.copy()
     improve(m, Q, pi1, atol)
     return _policy_iteration(m, w, pi1, state_values(m, pi, psi), settings)
+
+
+#: Modulus of :func:`policy_hash` (a prime below 2**52: the hash is exact as a float64).
+_HASH_MOD = 4503599627370449
+
+
+@_jit
+def policy_hash(pi):
+    """A hash of the policy ``pi`` (shape ``(S,)``), an integer in ``[0, 2**52)``.
+
+    Exact as a float64, so that it can be stored beside the policy in a float64 memo.
+    """
+    h = 0
+    for s in range(pi.shape[0]):
+        h = (h * 131 + pi[s] + 1) % _HASH_MOD
+    return h
+
+
+@_jit
+def memo_evaluate(m, pi, settings, meta, mpsi):
+    """Successor features of ``pi`` from a memo of evaluated policies, or solved and memoised.
+
+    The memo holds ``M = meta.shape[0]`` policies (``M >= 2``) of one world: ``meta[j] =
+    [stamp, hash, pi[0], ..., pi[S-1]]`` (``stamp`` 0: an empty slot; larger: used more
+    recently) and ``mpsi[j]`` (shape ``(S, A, K)``) their successor features. A policy
+    found in it (same :func:`policy_hash`, then the same action in every state) returns
+    its stored ``psi``; any other is evaluated by :func:`evaluate` and :func:`lift`, as
+    :func:`_policy_iteration` does, and replaces the least recently used slot. For worlds
+    of at most ``settings.dense_max_states`` states the evaluation is the direct dense
+    solve, whose result depends on the policy alone, so a memoised ``psi`` is bitwise the
+    one a new solve would give: the memo changes the cost, never the result.
+
+    Returns ``(psi, found)``; a found ``psi`` is a view of ``mpsi``, valid until the next
+    call stores into the memo (the slot just used is the most recent and is not replaced by
+    the next store).
+    """
+    S, A, K = m.features.shape
+    h = float(policy_hash(pi))
+    top = 0.0
+    oldest = np.inf
+    victim = 0
+    found = -1
+    for j in range(meta.shape[0]):
+        stamp = meta[j, 0]
+        if stamp > top:
+            top = stamp
+        if stamp < oldest:
+            oldest = stamp
+            victim = j
+        if found < 0 and stamp != 0.0 and meta[j, 1] == h:
+            same = True
+            for s in range(S):
+                if meta[j, 2 + s] != pi[s]:
+                    same = False
+                    break
+            if same:
+                found = j
+    if found >= 0:
+        meta[found, 0] = top + 1.0
+        return mpsi[found], True
+    X = evaluate(m, pi, m.features, settings, np.zeros((S, K)))
+    psi = lift(m, X, m.features)
+    meta[victim, 0] = top + 1.0
+    meta[victim, 1] = h
+    for s in range(S):
+        meta[victim, 2 + s] = pi[s]
+    mpsi[victim] = psi
+    return psi, False
+
+
+@_jit
+def _memo_policy_iteration(m, w, pi0, settings, meta, mpsi):
+    # _policy_iteration and _canonical of a dense world, each evaluation through the memo
+    S, A, K = m.features.shape
+    pi = pi0.copy()
+    for s in range(S):
+        if not m.terminal[s] and (pi[s] < 0 or pi[s] >= A or not m.action_mask[s, pi[s]]):
+            for a in range(A):
+                if m.action_mask[s, a]:
+                    pi[s] = a
+                    break
+    psi = np.zeros((S, A, K))
+    Q = np.zeros((S, A))
+    steps = 0
+    found = 0
+    for it in range(settings.max_policy_iter):
+        steps = it + 1
+        psi, hit = memo_evaluate(m, pi, settings, meta, mpsi)
+        found += hit
+        Q = q_from_psi(m, psi, w)
+        atol = tie_tolerance(Q, settings.tol, False)
+        if improve(m, Q, pi, atol) == 0:
+            break
+    evaluations = steps
+    atol = tie_tolerance(Q, settings.tol, False)  # _canonical's choice among ties
+    pic = pi.copy()
+    changed = False
+    for s in range(S):
+        if m.terminal[s]:
+            continue
+        best = NEG_INF
+        for a in range(A):
+            if m.action_mask[s, a] and Q[s, a] > best:
+                best = Q[s, a]
+        for a in range(A):
+            if m.action_mask[s, a] and Q[s, a] >= best - atol:
+                if a != pi[s]:
+                    pic[s] = a
+                    changed = True
+                break
+    if changed:
+        psi, hit = memo_evaluate(m, pic, settings, meta, mpsi)
+        found += hit
+        evaluations += 1
+        Q = q_from_psi(m, psi, w)
+        pi = pic
+    return pi, psi, Q, steps, evaluations - found, found
+
+
+@_jit
+def memo_warm_start(m, w, pi, psi, settings, meta, mpsi):
+    """:func:`warm_start` of a world of at most ``settings.dense_max_states`` states, with
+    every evaluation of policy iteration (and of the canonical policy) through the memo of
+    :func:`memo_evaluate`.
+
+    Along a sampler's path the optimal policy moves back and forth between a few policies:
+    a policy met before costs a look-up instead of a dense solve. The result is bitwise
+    that of :func:`warm_start` (the same policies are visited, and a memoised ``psi`` is
+    the one a solve gives), so whether the memo hit cannot show in any draw.
+
+    Returns ``(pi, psi, Q, n_steps, n_solved, n_found)``: ``n_steps`` as in
+    :func:`warm_start`, the evaluations solved and those answered by the memo. ``psi`` may
+    be ``psi`` itself or a view of ``mpsi``: copy it before the memo changes.
+    """
+    Q = q_from_psi(m, psi, w)
+    atol = tie_tolerance(Q, settings.tol, m.features.shape[0] > settings.dense_max_states)
+    if is_greedy(m, Q, pi, atol):
+        pi, psi, Q = canonical(m, w, pi, psi, Q, settings)
+        return pi, psi, Q, 0, 0, 0
+    pi1 = pi.copy()
+    improve(m, Q, pi1, atol)
+    return _memo_policy_iteration(m, w, pi1, settings, meta, mpsi)
