@@ -163,20 +163,23 @@ def profile_solve(M, B, rowmax, colmax):
     for k in range(n):
         inv = 1.0 / M[k, k]
         ck = rowmax[k]
+        last = -1  # the last row that row k updated: it fills columns k+1..ck
         for i in range(k + 1, colmax[k] + 1):
             f = M[i, k]
             if f == 0.0:
                 continue
             f *= inv
             M[i, k] = 0.0
-            for j in range(k + 1, ck + 1):
+            for j in range(k + 1, ck + 1):  # no branch in this loop (colmax: below)
                 M[i, j] -= f * M[k, j]
-                if colmax[j] < i:
-                    colmax[j] = i
+            last = i
             if ck > rowmax[i]:
                 rowmax[i] = ck
             for c in range(c_):
                 B[i, c] -= f * B[k, c]
+        for j in range(k + 1, ck + 1):
+            if colmax[j] < last:
+                colmax[j] = last
     for k in range(n - 1, -1, -1):
         inv = 1.0 / M[k, k]
         for c in range(c_):
