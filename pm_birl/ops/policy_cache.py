@@ -17,8 +17,14 @@ the least recently used entry is replaced.
 
 Memory layout (8-byte words). Directory (int64): ``[n_slots, clock, hits, misses,
 policy_steps, 0, 0, 0, slot addresses...]``. Entry (float64): a header ``[n_words,
-last_used, S, A, K, nnz, discount, 0]`` followed by ``indptr, indices, probs, features,
-action_mask, terminal, pi, psi`` (integers stored exactly as float64).
+last_used, S, A, K, nnz, discount, n_comp]`` followed by ``indptr, indices, probs, features,
+action_mask, terminal, pi, psi`` and the world's condensation ``comp (S), order (S),
+comp_ptr (S + 1), cyclic (S)`` (:func:`~pm_birl.planning.components.condensation`,
+``n_comp`` components; integers stored exactly as float64). ``n_comp`` is 0 where no
+condensation was computed (worlds of at most ``dense_max_states`` states), -1 where it
+was and the whole-world path is taken (:func:`~pm_birl.planning.components.use_components`
+said no), else the number of components: the SCC path of
+:mod:`pm_birl.planning.components` solves the world's cache misses.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ from pm_birl import mdp as _mdp
 from pm_birl.mdp import MDPArrays
 from pm_birl.ops import _tls
 from pm_birl.planning import checks as _checks
+from pm_birl.planning import components as _components
 from pm_birl.planning import evaluation as _evaluation
 from pm_birl.planning import kernels as _kernels
 from pm_birl.planning.checks import check_world, raise_world_error
@@ -128,8 +135,18 @@ def _offsets(S, A, K, nnz):
     o_term = o_mask + S * A
     o_pi = o_term + S
     o_psi = o_pi + S
-    total = o_psi + S * A * K
+    total = o_psi + S * A * K + _SCC_WORDS * S + 1  # the condensation after psi: _scc_offset
     return o_indptr, o_indices, o_probs, o_feat, o_mask, o_term, o_pi, o_psi, total
+
+
+_SCC_WORDS = 4  # comp, order, comp_ptr (S + 1 words), cyclic
+
+
+@_jit
+def _scc_offset(S, A, K, nnz):
+    """Where the condensation (``comp, order, comp_ptr, cyclic``) starts in an entry."""
+    o_psi = _offsets(S, A, K, nnz)[7]
+    return o_psi + S * A * K
 
 
 @_jit
@@ -198,7 +215,7 @@ def _store(d, slot, clock, m, pi, psi):
         addr = _tls.alloc(total)
         d[_DIR_HEADER + slot] = addr
         if addr == 0:
-            return
+            return -1
     e = _tls.f64_view(addr, total)
     e[0] = total
     e[1] = clock
@@ -222,6 +239,83 @@ def _store(d, slot, clock, m, pi, psi):
                 e[o_feat + i] = m.features[s, a, k]
                 e[o_psi + i] = psi[s, a, k]
                 i += 1
+    return slot
+
+
+@_jit
+def _no_condensation():
+    z = np.zeros(0, dtype=np.int64)
+    return z, z, np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.bool_)
+
+
+@_jit
+def _condense(m, dense_max):
+    """``(code, cond)`` of a world: its condensation
+    (:func:`~pm_birl.planning.components.condensation`) when it has more than
+    ``dense_max`` states, with the entry's ``code`` (0: none computed, -1: the whole-world
+    path, ``n_comp > 0``: the SCC path, as
+    :func:`~pm_birl.planning.components.use_components` says)."""
+    S = m.features.shape[0]
+    if S <= dense_max:
+        return 0, _no_condensation()
+    cond = _components.condensation(m)
+    if _components.use_components(cond[2], S, dense_max):
+        return cond[2].shape[0] - 1, cond
+    return -1, cond
+
+
+@_jit
+def _entry_code(d, slot):
+    """The condensation code in the header of ``slot``'s entry (0 for no entry)."""
+    if slot < 0:
+        return 0
+    return int(_tls.f64_view(d[_DIR_HEADER + slot], _ENTRY_HEADER)[7])
+
+
+@_jit
+def _entry_condensation(d, slot, m, n):
+    """The condensation of ``n > 0`` components stored in ``slot``'s entry (copies)."""
+    S, A, K = m.features.shape
+    addr = d[_DIR_HEADER + slot]
+    e = _tls.f64_view(addr, int(_tls.f64_view(addr, _ENTRY_HEADER)[0]))
+    o = _scc_offset(S, A, K, m.indices.shape[0])
+    comp = np.empty(S, dtype=np.int64)
+    order = np.empty(S, dtype=np.int64)
+    comp_ptr = np.empty(n + 1, dtype=np.int64)
+    cyclic = np.empty(n, dtype=np.bool_)
+    for s in range(S):
+        comp[s] = int(e[o + s])
+        order[s] = int(e[o + S + s])
+    for c in range(n + 1):
+        comp_ptr[c] = int(e[o + 2 * S + c])
+    for c in range(n):
+        cyclic[c] = e[o + 3 * S + 1 + c] != 0.0
+    return comp, order, comp_ptr, cyclic
+
+
+@_jit
+def _store_condensation(d, slot, m, code, cond):
+    """Write ``code`` (see :func:`_condense`) and, for the SCC path, ``cond`` into the
+    entry of ``slot`` (just stored by :func:`_store`); a ``cond`` of no states keeps the
+    entry's stored condensation (the same world's)."""
+    if slot < 0:
+        return
+    S, A, K = m.features.shape
+    addr = d[_DIR_HEADER + slot]
+    head = _tls.f64_view(addr, _ENTRY_HEADER)
+    head[7] = code
+    if code <= 0 or cond[0].shape[0] != S:
+        return
+    e = _tls.f64_view(addr, int(head[0]))
+    o = _scc_offset(S, A, K, m.indices.shape[0])
+    comp, order, comp_ptr, cyclic = cond
+    for s in range(S):
+        e[o + s] = comp[s]
+        e[o + S + s] = order[s]
+    for c in range(code + 1):
+        e[o + 2 * S + c] = comp_ptr[c]
+    for c in range(code):
+        e[o + 3 * S + 1 + c] = 1.0 if cyclic[c] else 0.0
 
 
 @_jit
@@ -254,6 +348,10 @@ def _myopic_policy(m, w):
 
 @_jit
 def _solve_uncached(m, w, settings):
+    code, cond = _condense(m, settings.dense_max_states)
+    if code > 0:
+        _, psi, Q, _ = _components.solve_components(m, w, cond, settings)
+        return mask_unavailable(m, Q, 0.0), psi
     _, psi, Q, _ = policy_iteration(m, w, _myopic_policy(m, w), settings)
     return mask_unavailable(m, Q, 0.0), psi
 
@@ -288,18 +386,39 @@ def _solve(key, use_cache, m, w, dense_max, tol):
             return np.empty((0, 0)), np.empty((0, 0, 0)), False, code
     d[1] += 1
     clock = d[1]
-    if slot >= 0:
+    code = _entry_code(d, slot)
+    if slot >= 0 and code > 0 and S > dense_max:  # the SCC path (pm_birl.planning.components)
+        pi0, psi0 = _load(d, slot, m)
+        hit, Q = _components.still_optimal(m, w, pi0, psi0, settings)
+        if hit:
+            _tls.f64_view(d[_DIR_HEADER + slot], _ENTRY_HEADER)[1] = clock
+            d[2] += 1
+            return mask_unavailable(m, Q, 0.0), psi0, True, 0
+        cond = _entry_condensation(d, slot, m, code)
+        pi, psi, Q, steps = _components.solve_components(m, w, cond, settings)
+        steps += 1  # the solve itself, as warm_start counts its first improvement
+    elif slot >= 0:
         pi0, psi0 = _load(d, slot, m)
         pi, psi, Q, steps = warm_start(m, w, pi0, psi0, settings)
         if steps == 0:
             _tls.f64_view(d[_DIR_HEADER + slot], _ENTRY_HEADER)[1] = clock
             d[2] += 1
             return mask_unavailable(m, Q, 0.0), psi, True, 0
+        if code == 0:
+            code, cond = _condense(m, dense_max)
+        else:
+            cond = _no_condensation()  # the entry's own is kept
     else:
-        pi, psi, Q, steps = policy_iteration(m, w, _myopic_policy(m, w), settings)
+        code, cond = _condense(m, dense_max)
+        if code > 0:
+            pi, psi, Q, steps = _components.solve_components(m, w, cond, settings)
+            steps += 1
+        else:
+            pi, psi, Q, steps = policy_iteration(m, w, _myopic_policy(m, w), settings)
     d[3] += 1
     d[4] += steps
-    _store(d, slot, clock, m, pi, psi)
+    slot = _store(d, slot, clock, m, pi, psi)
+    _store_condensation(d, slot, m, code, cond)
     return mask_unavailable(m, Q, 0.0), psi, False, 0
 
 
@@ -398,7 +517,8 @@ def _solve_c(key, use_cache, w_p, feat_p, S, A, K, indptr_p, indices_p, nnz, pro
 
 _SOURCE_HASH = hashlib.sha256(
     b"".join(
-        Path(mod.__file__).read_bytes() for mod in (_tls, _kernels, _evaluation, _checks, _mdp)
+        Path(mod.__file__).read_bytes()
+        for mod in (_tls, _kernels, _evaluation, _checks, _mdp, _components)
     )
     + Path(__file__).read_bytes()
 ).hexdigest()[:16]

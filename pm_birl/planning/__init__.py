@@ -27,7 +27,7 @@ from pm_birl._validation import (
 )
 from pm_birl.errors import ParameterError, WorldError
 from pm_birl.mdp import CompiledMDP
-from pm_birl.planning import kernels
+from pm_birl.planning import components, kernels
 
 __all__ = [
     "DENSE_MAX_STATES",
@@ -143,6 +143,17 @@ def value_iteration(world, w, *, tol: float = 1e-10, max_iter: int = 1_000_000) 
     return PlanResult(Q=Q, V=V, policy=pi, n_iter=int(n))
 
 
+def _components_of(mdp: CompiledMDP, dense_max_states: int):
+    """The condensation of ``mdp``'s graph where the SCC path applies, else None
+    (:func:`~pm_birl.planning.components.use_components`)."""
+    if mdp.n_states <= dense_max_states:
+        return None
+    cond = components.condensation(mdp.arrays)
+    if components.use_components(cond[2], mdp.n_states, dense_max_states):
+        return cond
+    return None
+
+
 def policy_iteration(
     world,
     w,
@@ -183,6 +194,15 @@ def policy_iteration(
     -------
     PlanResult
         With ``psi``, the successor features of the returned optimal policy.
+
+    Notes
+    -----
+    A world of more than ``dense_max_states`` states whose graph has many strongly
+    connected components (a time-expanded graph, a DAG with cyclic blocks) is solved in
+    one pass over them, sinks first (:mod:`pm_birl.planning.components`): the same
+    policy, ``Q`` and ``psi`` (to rounding), without improvement iterations outside the
+    cyclic components; ``policy`` is then not needed, and ``n_iter`` is 1 plus the
+    improvement steps of the cyclic components.
     """
     mdp = as_mdp(world)
     w = _weights(mdp, w)
@@ -191,7 +211,12 @@ def policy_iteration(
     settings = kernels.SolverSettings(
         int(dense_max_states), tol, int(max_iter), int(max_policy_iter), _solver(solver)
     )
-    pi, psi, Q, n = kernels.policy_iteration(mdp.arrays, w, pi0, settings)
+    cond = _components_of(mdp, settings.dense_max_states)
+    if cond is None:
+        pi, psi, Q, n = kernels.policy_iteration(mdp.arrays, w, pi0, settings)
+    else:  # the same result, in one pass over the strongly connected components
+        pi, psi, Q, n = components.solve_components(mdp.arrays, w, cond, settings)
+        n += 1
     V = np.where(mdp.terminal, 0.0, Q[np.arange(mdp.n_states), pi])
     return PlanResult(Q=Q, V=V, policy=pi, n_iter=int(n), psi=psi)
 
@@ -204,8 +229,10 @@ def optimal_q(world, w, *, method: str = "auto", tol: float = 1e-10) -> np.ndarr
     world : world or CompiledMDP
     w : array_like, shape (K,)
     method : {"auto", "policy_iteration", "value_iteration"}
-        ``"auto"`` uses policy iteration with an exact dense solve for small worlds and
-        value iteration on the sparse arrays for worlds of more than
+        ``"auto"`` uses policy iteration with an exact dense solve for small worlds, the
+        exact pass over the strongly connected components for larger worlds of many
+        components (:mod:`pm_birl.planning.components`: time-expanded graphs), and value
+        iteration on the sparse arrays for other worlds of more than
         :data:`DENSE_MAX_STATES` states.
     tol : float
         Sup-norm tolerance of the iterative solvers.
@@ -219,7 +246,9 @@ def optimal_q(world, w, *, method: str = "auto", tol: float = 1e-10) -> np.ndarr
     if method not in methods:
         raise ParameterError(f"`method` must be one of {methods}, got {method!r}")
     if method == "auto":
-        method = "policy_iteration" if mdp.n_states <= DENSE_MAX_STATES else "value_iteration"
+        small = mdp.n_states <= DENSE_MAX_STATES
+        exact = small or _components_of(mdp, DENSE_MAX_STATES) is not None
+        method = "policy_iteration" if exact else "value_iteration"
     if method == "policy_iteration":
         return policy_iteration(mdp, w, tol=tol).Q
     return value_iteration(mdp, w, tol=tol).Q
@@ -242,13 +271,19 @@ def successor_features(
     """Successor features ``psi[s, a, k]`` of a deterministic ``policy`` (shape ``(S,)``).
 
     ``Q^pi = psi @ w`` for every ``w``; ``psi`` is 0 for unavailable pairs and terminal
-    states. ``tol``, ``dense_max_states`` and ``solver`` as in :func:`policy_iteration`.
+    states. ``tol``, ``dense_max_states`` and ``solver`` as in :func:`policy_iteration`
+    (whose notes say when the evaluation goes component by component).
     """
     mdp = as_mdp(world)
     pi = _policy(mdp, policy)
     tol = check_positive("tol", tol)
     settings = kernels.SolverSettings(int(dense_max_states), tol, 1_000_000, 0, _solver(solver))
-    return kernels.successor_features(mdp.arrays, pi, settings)
+    cond = _components_of(mdp, settings.dense_max_states)
+    if cond is None:
+        return kernels.successor_features(mdp.arrays, pi, settings)
+    X0 = np.zeros((mdp.n_states, mdp.n_features))
+    X = components.evaluate_components(mdp.arrays, pi, cond, settings, X0)
+    return kernels.lift(mdp.arrays, X, mdp.features)
 
 
 def _stochastic_transitions(mdp: CompiledMDP, probs: np.ndarray) -> sp.csr_array:

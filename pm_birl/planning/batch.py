@@ -18,6 +18,7 @@ import numpy as np
 import pm_birl._numba_cache  # noqa: F401  (numba's cache folder for these kernels)
 from pm_birl._validation import check_positive
 from pm_birl.errors import ParameterError
+from pm_birl.planning.components import solve_components, warm_start_components
 from pm_birl.planning.kernels import SolverSettings, policy_iteration, warm_start
 
 __all__ = ["policy_values"]
@@ -26,7 +27,7 @@ _jit = numba.njit(cache=True, nogil=True)
 
 
 @_jit
-def _policy_values(m, W, w_eval, settings):
+def _policy_values(m, W, w_eval, settings, cond, scc):
     n, K = W.shape
     S = m.features.shape[0]
     V = np.zeros((n, S))
@@ -35,7 +36,12 @@ def _policy_values(m, W, w_eval, settings):
     psi = np.zeros((S, m.features.shape[1], K))
     steps = 0
     for d in range(n):
-        if d == 0:
+        if scc:  # the pass over the strongly connected components (components.py)
+            if d == 0:
+                pi, psi, _, k = solve_components(m, W[d], cond, settings)
+            else:
+                pi, psi, _, k = warm_start_components(m, W[d], pi, psi, cond, settings)
+        elif d == 0:
             pi, psi, _, k = policy_iteration(m, W[d], pi, settings)
         else:
             pi, psi, _, k = warm_start(m, W[d], pi, psi, settings)
@@ -86,7 +92,7 @@ def policy_values(
         Policy-improvement steps over all rows (0 for a row whose predecessor's policy was
         still optimal).
     """
-    from pm_birl.planning import DENSE_MAX_STATES, as_mdp
+    from pm_birl.planning import DENSE_MAX_STATES, _components_of, as_mdp
 
     mdp = as_mdp(world)
     K = mdp.n_features
@@ -101,5 +107,10 @@ def policy_values(
     tol = check_positive("tol", tol)
     dense = DENSE_MAX_STATES if dense_max_states is None else int(dense_max_states)
     settings = SolverSettings(dense, tol, 1_000_000, 10_000)
-    V, P, steps = _policy_values(mdp.arrays, W, w_eval, settings)
+    cond = _components_of(mdp, dense)
+    scc = cond is not None
+    if cond is None:  # typed placeholders: the whole-world path reads none of them
+        z = np.zeros(0, dtype=np.int64)
+        cond = (z, z, np.zeros(1, dtype=np.int64), np.zeros(0, dtype=bool))
+    V, P, steps = _policy_values(mdp.arrays, W, w_eval, settings, cond, scc)
     return V, P, int(steps)
