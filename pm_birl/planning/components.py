@@ -44,6 +44,7 @@ from pm_birl.planning.kernels import (
     NEG_INF,
     greedy,
     is_greedy,
+    mask_unavailable,
     policy_iteration,
     q_from_psi,
     tie_tolerance,
@@ -305,16 +306,46 @@ def evaluate_components(m, pi, cond, settings, X0):
 
 
 @_jit
-def _optimal_components(m, w, cond, settings):
-    """An optimal policy and its successor features ``X``, component by component.
+def _lift_state(m, s, X, w, psi, Q):
+    """``psi[s, a] = phi[s, a] + discount * sum P(s' | s, a) X[s']`` and ``Q[s, a] = psi[s,
+    a] @ w`` for the available actions of ``s``: :func:`~pm_birl.planning.evaluation.lift`
+    and :func:`~pm_birl.planning.kernels.q_from_psi` of one state, in their order of
+    operations (so the same numbers)."""
+    A = m.action_mask.shape[1]
+    K = m.features.shape[2]
+    for a in range(A):
+        if not m.action_mask[s, a]:
+            continue
+        r = s * A + a
+        for k in range(K):
+            psi[s, a, k] = m.features[s, a, k]
+        for j in range(m.indptr[r], m.indptr[r + 1]):
+            p = m.discount * m.probs[j]
+            sp = m.indices[j]
+            for k in range(K):
+                psi[s, a, k] += p * X[sp, k]
+        acc = 0.0
+        for k in range(K):
+            acc += psi[s, a, k] * w[k]
+        Q[s, a] = acc
 
-    Returns ``(pi, X, steps)``, ``steps`` the improvement steps of the cyclic components
-    in all.
+
+@_jit
+def _optimal_components(m, w, cond, settings):
+    """An optimal policy, component by component, with its successor features.
+
+    Returns ``(pi, X, psi, Q, steps)``: ``X[s] = psi[s, pi[s]]``, ``psi`` and ``Q = psi @
+    w`` as :func:`~pm_birl.planning.evaluation.lift` and
+    :func:`~pm_birl.planning.kernels.q_from_psi` give them (``-inf`` off the available
+    pairs, 0 at terminal states), ``steps`` the improvement steps of the cyclic
+    components in all. An acyclic state's row of ``psi`` is computed once, and its
+    action is the first maximiser of that row's ``Q``.
     """
     comp, order, comp_ptr, cyclic = cond
     S, A, K = m.features.shape
     X = np.zeros((S, K))
-    V = np.zeros(S)
+    psi = np.zeros((S, A, K))
+    Q = np.zeros((S, A))
     pi = np.zeros(S, dtype=np.int64)
     loc = np.full(S, -1, dtype=np.int64)
     steps = 0
@@ -324,25 +355,16 @@ def _optimal_components(m, w, cond, settings):
             s = order[lo]
             if m.terminal[s]:
                 continue
+            _lift_state(m, s, X, w, psi, Q)
             best = NEG_INF
             arg = -1
             for a in range(A):
-                if not m.action_mask[s, a]:
-                    continue
-                q = 0.0
-                for k in range(K):
-                    q += m.features[s, a, k] * w[k]
-                r = s * A + a
-                acc = 0.0
-                for j in range(m.indptr[r], m.indptr[r + 1]):
-                    acc += m.probs[j] * V[m.indices[j]]
-                q += m.discount * acc
-                if arg < 0 or q > best:
-                    best = q
+                if m.action_mask[s, a] and (arg < 0 or Q[s, a] > best):
+                    best = Q[s, a]
                     arg = a
             pi[s] = arg
-            V[s] = best
-            _backup_state(m, s, arg, X)
+            for k in range(K):
+                X[s, k] = psi[s, arg, k]
             continue
         states = order[lo:hi]
         n = hi - lo
@@ -354,16 +376,17 @@ def _optimal_components(m, w, cond, settings):
             for a in range(A):
                 for k in range(K):
                     R[i, a] += sub.features[i, a, k] * w[k]
-        pis, psis, Qs, n_steps = policy_iteration(sub, w, greedy(sub, R), settings)
+        pis, psis, _, n_steps = policy_iteration(sub, w, greedy(sub, R), settings)
         steps += n_steps
         for i in range(n):
             s = states[i]
             loc[s] = -1
             pi[s] = pis[i]
-            V[s] = Qs[i, pis[i]]
             for k in range(K):
                 X[s, k] = psis[i, pis[i], k]
-    return pi, X, steps
+        for i in range(n):  # the block's rows of psi from the world's arrays, as lift
+            _lift_state(m, states[i], X, w, psi, Q)
+    return pi, X, psi, mask_unavailable(m, Q, NEG_INF), steps
 
 
 @_jit
@@ -376,9 +399,7 @@ def solve_components(m, w, cond, settings):
     (:func:`condensation`) in reverse topological order; no start policy is needed.
     ``n_steps`` counts the improvement steps of the cyclic components (0 for a DAG).
     """
-    pi, X, steps = _optimal_components(m, w, cond, settings)
-    psi = lift(m, X, m.features)
-    Q = q_from_psi(m, psi, w)
+    pi, X, psi, Q, steps = _optimal_components(m, w, cond, settings)
     pi, psi, Q = _canonical_components(m, w, pi, psi, Q, X, cond, settings)
     return pi, psi, Q, steps
 
