@@ -252,10 +252,9 @@ def bench_crossover(*, quick: bool) -> list[dict]:
         m = mdp.arrays
         cond = components.condensation(m)
         W = list(np.random.default_rng(6).normal(size=(6 if quick else 12, mdp.n_features)))
-        pi0 = np.zeros(mdp.n_states, dtype=np.int64)
 
-        def whole(w, m=m, pi0=pi0):
-            return kernels.policy_iteration(m, w, pi0, st)
+        def whole(w, m=m):  # from the myopic policy, as the Op's solve of a new world
+            return kernels.policy_iteration(m, w, kernels.greedy(m, m.features @ w), st)
 
         def scc(w, m=m):  # the condensation included: what a solve of a new world costs
             return components.solve_components(m, w, components.condensation(m), st)

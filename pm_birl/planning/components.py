@@ -178,12 +178,15 @@ def use_components(comp_ptr, S, dense_max_states):
     path replaces every evaluation of the whole world by one backup per acyclic state and
     an evaluation per cyclic component; its overhead (the condensation, copying each
     cyclic component's arrays) is ``O(S A K + nnz)``. Measured
-    (``benchmarks/bench_timed_planner.py --only crossover``, layered random controller
-    graphs of 2000 states with one cyclic block of a growing share of the states), the
-    SCC path is faster by a wide margin when the block is small and about as fast as the
-    whole-world solve when it is most of the world: the largest component's share
-    decides; :data:`COMPONENT_MAX_FRACTION` is where the measured gain falls to zero,
-    rounded down (benchmarks/README.md, "Timed planner").
+    (``benchmarks/bench_timed_planner.py --only crossover``: layered random controller
+    graphs of 2000 states, A = 6, K = 4, with one cyclic block of a growing share of the
+    states; both paths from the myopic policy, as the Op's solve of a new world; 2 shared
+    cores at load 11-12), the SCC path's gain over whole-world policy iteration was 86x
+    at a 2% block, 3.4x at 10%, 2.3-2.6x at 25-40%, 2.1x at 50%, 1.5x at 60%, and
+    0.98-1.3x from 75% to 99% (within the noise of 1): :data:`COMPONENT_MAX_FRACTION` =
+    0.5 keeps the path where it gains at least 2x and leaves worlds that are mostly one
+    component (a grid and its goal: 99.6%) on the whole-world path, unchanged
+    (benchmarks/README.md, "Timed planner").
     """
     if S <= dense_max_states:
         return False
