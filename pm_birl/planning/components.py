@@ -42,6 +42,7 @@ from pm_birl.mdp import MDPArrays
 from pm_birl.planning.evaluation import evaluate, lift
 from pm_birl.planning.kernels import (
     NEG_INF,
+    canonical_policy,
     greedy,
     is_greedy,
     mask_unavailable,
@@ -413,24 +414,8 @@ def _canonical_policy(m, Q, pi, settings):
     :func:`~pm_birl.planning.kernels.canonical` picks it (the lowest available action
     within the whole world's :func:`~pm_birl.planning.kernels.tie_tolerance` of the
     best), and whether it differs from ``pi``."""
-    S, A = Q.shape
-    atol = tie_tolerance(Q, settings.tol, S > settings.dense_max_states)
-    pic = pi.copy()
-    changed = False
-    for s in range(S):
-        if m.terminal[s]:
-            continue
-        best = NEG_INF
-        for a in range(A):
-            if m.action_mask[s, a] and Q[s, a] > best:
-                best = Q[s, a]
-        for a in range(A):
-            if m.action_mask[s, a] and Q[s, a] >= best - atol:
-                if a != pi[s]:
-                    pic[s] = a
-                    changed = True
-                break
-    return pic, changed
+    atol = tie_tolerance(Q, settings.tol, Q.shape[0] > settings.dense_max_states)
+    return canonical_policy(m, Q, pi, atol)
 
 
 @_jit

@@ -63,6 +63,7 @@ __all__ = [
     "policy_iteration",
     "warm_start",
     "canonical",
+    "canonical_policy",
     "q_from_psi",
     "mask_unavailable",
     "tie_tolerance",
@@ -317,9 +318,11 @@ def canonical(m, w, pi, psi, Q, settings):
 
 
 @_jit
-def _canonical(m, w, pi, psi, Q, X0, settings):
-    S, A, K = m.features.shape
-    atol = tie_tolerance(Q, settings.tol, S > settings.dense_max_states)
+def canonical_policy(m, Q, pi, atol):
+    """``(pic, changed)``: in each non-terminal state the lowest available action within
+    ``atol`` of the best of ``Q[s, :]`` (the canonical choice among ties), and whether that
+    differs from ``pi`` anywhere."""
+    S, A = Q.shape
     pic = pi.copy()
     changed = False
     for s in range(S):
@@ -335,6 +338,14 @@ def _canonical(m, w, pi, psi, Q, X0, settings):
                     pic[s] = a
                     changed = True
                 break
+    return pic, changed
+
+
+@_jit
+def _canonical(m, w, pi, psi, Q, X0, settings):
+    S, A, K = m.features.shape
+    atol = tie_tolerance(Q, settings.tol, S > settings.dense_max_states)
+    pic, changed = canonical_policy(m, Q, pi, atol)
     if not changed:
         return pi, psi, Q
     X = evaluate(m, pic, m.features, settings, X0)
@@ -463,21 +474,7 @@ def _memo_policy_iteration(m, w, pi0, settings, meta, mpsi):
             break
     evaluations = steps
     atol = tie_tolerance(Q, settings.tol, False)  # _canonical's choice among ties
-    pic = pi.copy()
-    changed = False
-    for s in range(S):
-        if m.terminal[s]:
-            continue
-        best = NEG_INF
-        for a in range(A):
-            if m.action_mask[s, a] and Q[s, a] > best:
-                best = Q[s, a]
-        for a in range(A):
-            if m.action_mask[s, a] and Q[s, a] >= best - atol:
-                if a != pi[s]:
-                    pic[s] = a
-                    changed = True
-                break
+    pic, changed = canonical_policy(m, Q, pi, atol)
     if changed:
         psi, hit = memo_evaluate(m, pic, settings, meta, mpsi)
         found += hit
