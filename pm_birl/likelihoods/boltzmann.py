@@ -77,7 +77,8 @@ def checked_states(demo_state, demo_action, tensors: MDPTensors):
     states = _STATE_CHECK(demo_state, state_ok)
     in_range = pt.all(pt.ge(demo_action, 0) & pt.lt(demo_action, A))
     safe = pt.clip(demo_action, 0, A - 1)
-    usable = pt.all(tensors.action_mask[states, safe] & ~tensors.terminal[states])
+    # one flat gather per pair (a two-vector index compiles to a slower generic gather)
+    usable = pt.all(tensors.action_mask.ravel()[states * A + safe] & ~tensors.terminal[states])
     return _ACTION_CHECK(states, in_range, usable)
 
 
@@ -87,9 +88,10 @@ def action_log_probs(logits, action_mask):
     Unavailable actions get ``-inf``; a state without an available action (only a terminal
     state can be one, and no demonstration is in one) gets a row of 0 instead of NaN, so
     that the gradient stays finite. Normalising the ``S x A`` table once, then gathering
-    the demonstrated states' rows, costs ``O(S A + D)`` per evaluation instead of a
-    log-softmax per demonstrated pair, ``O(D A)``: one logp+gradient took 76 instead of
-    350 µs at 3340 pairs on an 8x8 grid (the survey study's 100% coverage).
+    the demonstrated pairs' entries (:func:`_pair_logp`), costs ``O(S A + D)`` per
+    evaluation instead of a log-softmax per demonstrated pair, ``O(D A)``: one
+    logp+gradient took 76 instead of 350 µs at 3340 pairs on an 8x8 grid (the survey
+    study's 100% coverage), and 35 µs since the pairs are gathered one entry each.
 
     ``pm.Categorical(logit_p=...)`` takes the log of a softmax: once a demonstrated
     action's probability underflows to 0 (``beta * (max Q - Q[a]) > ~745``: a large
@@ -120,6 +122,31 @@ def _normalised_logp(value, log_p):
 def _boltzmann_dist(logits, size):
     # logits or already normalised log-probabilities: their softmax is P(a | s) either way
     return pm.Categorical.dist(logit_p=logits, size=size)
+
+
+def _pair_logp(value, log_p, states):
+    """``log P(a_d | s_d) = log_p[s_d, a_d]`` of each pair, gathered from the flattened
+    ``(S, A)`` table; ``-inf`` for an action outside ``[0, A)``.
+
+    One scalar gather per pair, whose gradient is a scatter-add of ``D`` scalars into the
+    ``S x A`` table: gathering the pairs' rows first (``log_p[states]``, ``D x A``) and
+    then their entries made PyTensor's gradient scatter whole rows through a generic
+    multi-index increment, which at the survey's 100% coverage (2440 pairs, 8x8 grid, 4
+    features) cost more than the planner: one logp+gradient took 68 us that way and 35 us
+    this way, and the survey's BIRL part (``benchmarks/bench_study.py``) 154 s instead of
+    111 s. The gradient is the same to the bit (the same exact pair counts per cell); the
+    summed logp may differ in its last bits (another order of rounding), so NUTS's draws
+    for a seed are not those of before this change: the same posterior, but each chain's
+    path parts from the old one after its first last-bit difference.
+    """
+    n = log_p.shape[-1]
+    safe = pt.clip(value, 0, n - 1)
+    logp = log_p.ravel()[states * n + safe]
+    return pt.switch(pt.lt(value, 0) | pt.ge(value, n), -np.inf, logp)
+
+
+def _pair_dist(log_p, states, size):
+    return pm.Categorical.dist(logit_p=log_p[states], size=size)
 
 
 def _action_coords(world, n_actions: int) -> list:
@@ -208,10 +235,11 @@ def boltzmann_model(
         states = checked_states(demo_state, demo_action, tensors)
         pm.CustomDist(
             "actions",
-            action_log_probs(b * Q, tensors.action_mask)[states],
-            dist=_boltzmann_dist,
-            logp=_normalised_logp,
-            signature="(a)->()",
+            action_log_probs(b * Q, tensors.action_mask),
+            states,
+            dist=_pair_dist,
+            logp=_pair_logp,
+            signature="(s,a),()->()",
             observed=demo_action,
             dims="demo",
         )

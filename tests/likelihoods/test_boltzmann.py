@@ -121,6 +121,41 @@ def test_logp_equals_hand_computation_with_normal_prior(make_world):
         np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6)
 
 
+def test_repeated_pairs_add_up_in_the_numba_gradient():
+    """Each pair is one scalar gather whose gradient is a scatter-add into the S x A table:
+    repeated pairs must accumulate (not overwrite), in the numba mode nutpie compiles."""
+    world = rand_world()
+    mdp = world
+    demos = pm_birl.demonstrate(world, tie_free_weights(mdp, rng=5)[0], beta=2.0, rng=6)
+    reps = np.tile(np.arange(len(demos)), 7)[: 5 * len(demos) + 3]  # uneven repeat counts
+    many = pm_birl.Demonstrations(demos.states[reps], demos.actions[reps])
+    beta = 2.5
+    model = pm_birl.boltzmann_model(world, many, beta=beta)
+    logp = model.logp(sum=False)[1]  # the observed actions' pointwise terms
+    grad = pytensor.grad(logp.sum(), model.value_vars[0])
+    fn = pytensor.function(model.value_vars, [logp, grad], mode="NUMBA")
+    counts = np.zeros(mdp.action_mask.shape)
+    np.add.at(counts, (many.states, many.actions), 1.0)
+    eps = 1e-6
+    for w in tie_free_weights(mdp, 3, rng=7):
+        pointwise, g = fn(w)
+        np.testing.assert_allclose(
+            pointwise, hand_loglik_per_demo(mdp, many, w, beta), rtol=1e-10, atol=1e-12
+        )
+
+        def by_counts(x):
+            Q = dense_optimal_q(mdp, x)
+            table = np.where(mdp.action_mask, beta * Q, -np.inf)
+            live = mdp.action_mask.any(axis=1)
+            lp = table[live] - logsumexp(table[live], axis=1, keepdims=True)
+            return float(np.sum(counts[live] * np.where(mdp.action_mask[live], lp, 0.0)))
+
+        fd = [
+            (by_counts(w + eps * e) - by_counts(w - eps * e)) / (2 * eps) for e in np.eye(len(w))
+        ]
+        np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6)
+
+
 def test_logp_with_laplace_uniform_and_dist_priors():
     world = rand_world()
     demos = pm_birl.demonstrate(world, np.array([1.0, -1.0, 0.5, 0.0]), rng=3)
@@ -186,7 +221,7 @@ def test_logp_and_gradient_stay_finite_when_a_demonstrated_action_is_very_unlike
         return hand_loglik(mdp, demos, x, beta) + stats.norm(0, scale).logpdf(x).sum()
 
     eps = 1e-6
-    fd = np.array([(hand(w + eps * e) - hand(w - eps * e)) / (2 * eps) for e in np.eye(3)])
+    fd = np.array([(hand(w + eps * e) - hand(w - eps * e)) / (2 * eps) for e in np.eye(len(w))])
     for mode in (None, "FAST_COMPILE"):
         lp = model.compile_logp(mode=mode)({"w": w})
         g = model.compile_dlogp(mode=mode)({"w": w})
