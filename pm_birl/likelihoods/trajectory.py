@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 import pymc as pm
+import pytensor
 import pytensor.tensor as pt
 from pytensor.raise_op import CheckAndRaise
 
@@ -134,6 +135,16 @@ def _log_likelihood_at(mdp, Q, expert_counts, generated_counts, beta: float) -> 
     return logits[:, 0] - lse
 
 
+def _choices(n_expert: int):
+    """The observed choices (candidate 0, the expert's own trajectory, for each expert
+    trajectory) as a shared variable of unknown length, not a constant: a constant of
+    ``n_expert`` zeros put the number of expert trajectories into the compiled graph, so
+    that every new data set (a study task, a new fit) missed PyTensor's disk cache of
+    compiled numba graphs and compiled again (about 7 s a fit of the survey study's
+    trajectory-sample tasks, against 0.7-1.2 s with this)."""
+    return pytensor.shared(np.zeros(n_expert, dtype=np.int64), shape=(None,))
+
+
 def trajectory_model(
     world,
     expert: Demonstrations,
@@ -233,7 +244,7 @@ def trajectory_model(
             dist=_boltzmann_dist,
             logp=_boltzmann_logp,
             signature="(c)->()",
-            observed=np.zeros(n_expert, dtype=np.int64),
+            observed=_choices(n_expert),
             dims="expert",
         )
     return record_spec(

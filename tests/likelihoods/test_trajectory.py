@@ -101,6 +101,31 @@ def test_model_structure_dims_data_and_spec():
 
 
 # --- logp against the formula --------------------------------------------------------------
+def test_the_number_of_expert_trajectories_is_not_a_constant_of_the_graph():
+    """Every new data set must reuse PyTensor's disk cache of compiled graphs: the logp
+    graphs of two data sets of 3 and 5 expert trajectories hold the same constants, and
+    no input of either has a static length (a constant of n_expert zeros made every fit
+    of new data compile again)."""
+    from pytensor.graph.basic import Constant
+    from pytensor.graph.traversal import graph_inputs
+
+    world = grid()
+
+    def signature(n_expert):
+        expert, generated = data_for(world, 3, n_expert=n_expert)
+        model = trajectory_model(world, expert, generated)
+        inputs = list(graph_inputs([model.logp()]))
+        consts = sorted(
+            repr(np.asarray(c.data).tolist()) for c in inputs if isinstance(c, Constant)
+        )
+        shapes = {getattr(v.type, "shape", None) for v in inputs if not isinstance(v, Constant)}
+        return consts, shapes
+
+    (c3, s3), (c5, s5) = signature(3), signature(5)
+    assert c3 == c5
+    assert all(d is None for shape in s3 | s5 if shape for d in shape)
+
+
 @pytest.mark.parametrize("make_world", [grid, rand_world, small_graph], ids=["grid", "rand", "cg"])
 def test_logp_equals_the_formula(make_world):
     world = make_world()
