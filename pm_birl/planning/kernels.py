@@ -314,7 +314,12 @@ def canonical(m, w, pi, psi, Q, settings):
     by Gauss-Seidel warm-started from ``pi``'s own (so only worlds too large for the
     envelope solve depend, within ``tol``, on where the solve started).
     """
-    return _canonical(m, w, pi, psi, Q, state_values(m, pi, psi), settings)
+    S = m.features.shape[0]
+    atol = tie_tolerance(Q, settings.tol, S > settings.dense_max_states)
+    pic, changed = canonical_policy(m, Q, pi, atol)
+    if not changed:  # the usual case: no start for a solve is made
+        return pi, psi, Q
+    return _solved(m, w, pic, state_values(m, pi, psi), settings)
 
 
 @_jit
@@ -348,9 +353,14 @@ def _canonical(m, w, pi, psi, Q, X0, settings):
     pic, changed = canonical_policy(m, Q, pi, atol)
     if not changed:
         return pi, psi, Q
-    X = evaluate(m, pic, m.features, settings, X0)
-    psi = lift(m, X, m.features)
-    return pic, psi, q_from_psi(m, psi, w)
+    return _solved(m, w, pic, X0, settings)
+
+
+@_jit
+def _solved(m, w, pi, X0, settings):
+    """``(pi, psi^pi, Q^pi)``, the evaluation of ``pi`` started from ``X0``."""
+    psi = lift(m, evaluate(m, pi, m.features, settings, X0), m.features)
+    return pi, psi, q_from_psi(m, psi, w)
 
 
 @_jit

@@ -181,6 +181,42 @@ def test_acceptance_is_exp_of_the_log_posterior_difference(sharp):
     np.testing.assert_array_less(np.abs(counts / n - expected), 4 * se + 1e-12)
 
 
+@pytest.mark.parametrize("n_memo", [2, 64])
+def test_the_walks_memo_changes_no_result(n_memo):
+    """The walk through a memo of evaluated policies equals the walk without one, to the
+    bit, also with a memo of 2 slots that evicts at nearly every solve (an accepted psi is
+    copied out of the memo before its slot is reused)."""
+    world = pm_birl.GridWorld(size=5, n_features=4, slip=0.1, seed=3)
+    demos = pm_birl.demonstrate(world, [1.0, -0.5, 0.3, 0.8], coverage=0.6, rng=1)
+    model = pm_birl.boltzmann_model(world, demos, beta=2.0, prior="uniform", prior_scale=2.0)
+    with model:
+        step = PolicyWalk(delta=0.2, rmax=2.0, n_steps=1, rng=0)
+    S, A, K = world.mdp.features.shape
+    rng = np.random.default_rng(4)
+    n = 5_000
+    moves = rng.integers(0, 2 * K, size=n)
+    # half the proposals accepted whatever their ratio, so that the walk stays on and
+    # leaves memoised policies often (without the copy, this walk parts from the plain one)
+    log_u = np.where(rng.random(n) < 0.5, -np.inf, np.inf)
+    target = step._target(2.0)
+    runs = []
+    for memo in ((np.zeros((0, 2 + S)), np.zeros((0, S, A, K))),
+                 (np.zeros((n_memo, 2 + S)), np.zeros((n_memo, S, A, K)))):  # fmt: skip
+        idx = np.zeros(K, dtype=np.int64)
+        pi, psi, Q, lp = step._solve(idx, np.zeros(S, dtype=np.int64), 2.0)
+        out = pwk.walk(
+            step._world, step._settings, target, idx, pi, psi, Q, lp,
+            step.delta, step.nmax, moves, log_u, *memo,
+        )  # fmt: skip
+        runs.append((idx, *out))
+        if memo[0].shape[0]:
+            assert (memo[0][:, 0] > 0).all()  # every slot was used
+    plain, memoised = runs
+    assert plain[6] > 100  # many re-solves: the memo was exercised
+    for a, b in zip(plain, memoised, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_every_draw_is_returned_and_rejections_repeat(small, sample_kw):
     _, _, model = small
     with model:

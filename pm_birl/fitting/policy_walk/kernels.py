@@ -31,7 +31,7 @@ import numba
 import numpy as np
 
 import pm_birl._numba_cache  # noqa: F401  (numba's cache folder for these kernels)
-from pm_birl.planning.kernels import warm_start
+from pm_birl.planning.kernels import memo_warm_start, warm_start
 
 __all__ = [
     "PRIOR_CODES",
@@ -272,7 +272,7 @@ def log_posterior(m, target, w, Q):
 
 
 @_jit
-def walk(m, settings, target, idx, pi, psi, Q, logpost, delta, nmax, moves, log_u):
+def walk(m, settings, target, idx, pi, psi, Q, logpost, delta, nmax, moves, log_u, meta, mpsi):
     """``len(moves)`` PolicyWalk iterations from the lattice point ``idx``.
 
     Iteration ``t`` proposes the neighbour ``idx + sign * e_k`` with ``k = moves[t] // 2``
@@ -283,6 +283,14 @@ def walk(m, settings, target, idx, pi, psi, Q, logpost, delta, nmax, moves, log_
     :func:`~pm_birl.planning.kernels.warm_start` from the current policy and the proposal
     is accepted when ``log_u[t] < logpost' - logpost``, i.e. with probability
     ``min(1, exp(logpost' - logpost))``. A rejected proposal leaves the state as it was.
+
+    With a memo (``meta.shape[0] >= 2``: a world of at most ``settings.dense_max_states``
+    states) every evaluation of policy iteration goes through
+    :func:`~pm_birl.planning.kernels.memo_warm_start`: the walk moves back and forth between
+    a few policies, and one evaluated before costs a look-up instead of a dense solve. The
+    result is bitwise that of ``warm_start`` (a dense solve depends on the policy alone),
+    so the memo changes the cost, never a draw. An accepted ``psi`` is copied out of the
+    memo, which may later replace the slot it came from.
 
     Parameters
     ----------
@@ -305,6 +313,9 @@ def walk(m, settings, target, idx, pi, psi, Q, logpost, delta, nmax, moves, log_
     moves : int64 array, shape (n,)
     log_u : float64 array, shape (n,)
         Logs of uniform draws on ``(0, 1)``.
+    meta, mpsi : float64 arrays, shapes (M, 2 + S), (M, S, A, K)
+        The memo of evaluated policies (:func:`~pm_birl.planning.kernels.memo_evaluate`;
+        all zeros when new), updated in place; ``M = 0`` for none.
 
     Returns
     -------
@@ -332,7 +343,10 @@ def walk(m, settings, target, idx, pi, psi, Q, logpost, delta, nmax, moves, log_
         w_prop[k] = j * delta
         if log_prior(w_prop, target.prior_kind, target.prior_scale) == -np.inf:
             continue
-        pi1, psi1, Q1, steps = warm_start(m, w_prop, pi, psi, settings)
+        if meta.shape[0] >= 2:
+            pi1, psi1, Q1, steps, _, _ = memo_warm_start(m, w_prop, pi, psi, settings, meta, mpsi)
+        else:
+            pi1, psi1, Q1, steps = warm_start(m, w_prop, pi, psi, settings)
         if steps > 0:
             n_res += 1
         lp = log_posterior(m, target, w_prop, Q1)
@@ -342,7 +356,7 @@ def walk(m, settings, target, idx, pi, psi, Q, logpost, delta, nmax, moves, log_
             idx[k] = j
             w[k] = w_prop[k]
             pi = pi1
-            psi = psi1
+            psi = psi1.copy() if steps > 0 and meta.shape[0] >= 2 else psi1
             Q = Q1
             logpost = lp
             n_acc += 1

@@ -36,6 +36,7 @@ from pm_birl._validation import check_int, check_positive
 from pm_birl.errors import ParameterError
 from pm_birl.fitting.policy_walk import kernels as pwk
 from pm_birl.likelihoods.spec import model_spec
+from pm_birl.ops.policy_cache import memo_slots
 from pm_birl.planning import DENSE_MAX_STATES
 from pm_birl.planning import kernels as planner
 
@@ -66,7 +67,8 @@ class PolicyWalkState(StepMethodState):
     Besides the variable names and the generator (:class:`StepMethodState`): the lattice
     (``delta`` and ``nmax``, frozen: a state restores only into a step on the same lattice),
     the walk iterations per draw and whether the chain is tuning. The cached solution of the
-    current point is not saved: it is solved again from the point at the next draw.
+    current point is not saved: it is solved again from the point at the next draw; nor is
+    the walk's memo of evaluated policies, a cache that changes no result.
     """
 
     delta: float = field(metadata={"frozen": True})
@@ -236,6 +238,11 @@ class PolicyWalk(BlockedStep):
             check_int("max_policy_iter", max_policy_iter, lower=1),
         )
         self.n_states, self.n_features = mdp.n_states, mdp.n_features
+        # the walk's memo of evaluated policies (pm_birl.planning.kernels.memo_evaluate):
+        # dense worlds only, as the Op's policy cache; it holds results of self._world alone
+        S, A, K = mdp.features.shape
+        n_memo = memo_slots(S, A, K, self._settings.dense_max_states)
+        self._memo = (np.zeros((n_memo, 2 + S)), np.zeros((n_memo, S, A, K)))
         self.prior = spec.prior
         self._prior = (pwk.PRIOR_CODES[spec.prior], float(spec.prior_scale))
         self._likelihood = self._likelihood_data(spec)
@@ -429,7 +436,7 @@ class PolicyWalk(BlockedStep):
         log_u = np.log1p(-self.rng.random(n))
         pi, psi, Q, lp, n_acc, n_res, acc_sum = pwk.walk(
             self._world, self._settings, self._target(beta), idx, pi, psi, Q, lp,
-            self.delta, self.nmax, moves, log_u,
+            self.delta, self.nmax, moves, log_u, *self._memo,
         )  # fmt: skip
         self._chain = (idx, pi, psi, Q, beta, lp)
         new = dict(point)
