@@ -323,6 +323,27 @@ def test_tune_stat_follows_the_chain(small):
     assert step.step(point)[1][0]["tune"] is False
 
 
+def test_a_point_changed_after_the_step_returned_it_is_read_again(small):
+    """The step skips the transform and the snap only for the value it returned itself:
+    a point another step (or the user) changed restarts the walk from the new value, and a
+    bad one is still named."""
+    _, _, model = small
+    with model:
+        step = PolicyWalk(delta=0.05, n_steps=1, check_logp=False)
+    step.setup_chain(np.random.default_rng(0), tune=0, draws=10)
+    new, _ = step.step(model.initial_point())
+    far = dict(new)
+    far["w_interval__"] = step._value_of_w(np.array([1.5, -1.5]))
+    for _ in range(5):  # one lattice step at most from where it was told to start
+        out, _ = step.step(far)
+        w = step._w_of_value(out["w_interval__"])
+        assert np.abs(w - np.array([1.5, -1.5])).max() <= 0.05 + 1e-9
+    bad = dict(out)
+    bad["w_interval__"] = np.array([np.nan, 0.0])
+    with pytest.raises(ParameterError, match="finite"):
+        step.step(bad)
+
+
 def test_progress_bar_shows_acceptance_and_resolves(small):
     columns, stats = PolicyWalk._progressbar_config(n_chains=3)
     assert len(columns) == 2

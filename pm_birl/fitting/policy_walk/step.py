@@ -415,9 +415,13 @@ class PolicyWalk(BlockedStep):
 
     def step(self, point):
         """``n_steps`` walk iterations from ``point``; returns the new point and stats."""
-        idx = self._snap(self._w_of_value(np.asarray(point[self._value_name])))
+        value = np.asarray(point[self._value_name])
         beta = self._beta(point)
         chain = self._chain
+        if chain is not None and chain[4] == beta and np.array_equal(value, chain[6]):
+            idx = chain[0]  # the point this step returned: its lattice index is known
+        else:
+            idx = self._snap(self._w_of_value(value))
         if chain is None or chain[4] != beta or not np.array_equal(chain[0], idx):
             pi0 = np.zeros(self.n_states, dtype=np.int64) if chain is None else chain[1]
             pi, psi, Q, lp = self._solve(idx, pi0, beta)
@@ -427,7 +431,7 @@ class PolicyWalk(BlockedStep):
                     "chain inside the prior's support"
                 )
         else:
-            _, pi, psi, Q, _, lp = chain
+            _, pi, psi, Q, _, lp, _ = chain
         idx_start = idx
         idx = idx.copy()
         pi_start = pi
@@ -438,9 +442,10 @@ class PolicyWalk(BlockedStep):
             self._world, self._settings, self._target(beta), idx, pi, psi, Q, lp,
             self.delta, self.nmax, moves, log_u, *self._memo,
         )  # fmt: skip
-        self._chain = (idx, pi, psi, Q, beta, lp)
         new = dict(point)
         new[self._value_name] = self._value_of_w(idx * self.delta)
+        # the value returned too: a next call from it skips the transform and the snap
+        self._chain = (idx, pi, psi, Q, beta, lp, new[self._value_name])
         stats = {
             "accept": acc_sum / n,
             "accept_rate": n_acc / n,
