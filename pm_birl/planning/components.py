@@ -44,6 +44,7 @@ from pm_birl.planning.kernels import (
     NEG_INF,
     canonical_policy,
     greedy,
+    greedy_action,
     is_greedy,
     mask_unavailable,
     policy_iteration,
@@ -360,12 +361,7 @@ def _optimal_components(m, w, cond, settings):
             if m.terminal[s]:
                 continue
             _lift_state(m, s, X, w, psi, Q)
-            best = NEG_INF
-            arg = -1
-            for a in range(A):
-                if m.action_mask[s, a] and (arg < 0 or Q[s, a] > best):
-                    best = Q[s, a]
-                    arg = a
+            arg = greedy_action(m, Q, s)
             pi[s] = arg
             for k in range(K):
                 X[s, k] = psi[s, arg, k]

@@ -52,6 +52,8 @@ __all__ = [
     "state_values",
     "backup",
     "greedy",
+    "greedy_action",
+    "available_start",
     "is_greedy",
     "improve",
     "value_iteration",
@@ -106,20 +108,41 @@ def backup(m, R, V):
 
 
 @_jit
+def greedy_action(m, Q, s):
+    """``argmax_a Q[s, a]`` over the available actions of ``s`` (the first maximiser; -1
+    where none is available)."""
+    best = NEG_INF
+    arg = -1
+    for a in range(Q.shape[1]):
+        if m.action_mask[s, a] and (arg < 0 or Q[s, a] > best):
+            best = Q[s, a]
+            arg = a
+    return arg
+
+
+@_jit
 def greedy(m, Q):
     """Greedy deterministic policy ``pi[s] = argmax_a Q[s, a]`` (first maximiser)."""
-    S, A = Q.shape
+    S = Q.shape[0]
     pi = np.zeros(S, dtype=np.int64)
     for s in range(S):
-        if m.terminal[s]:
-            continue
-        best = NEG_INF
-        arg = -1
-        for a in range(A):
-            if m.action_mask[s, a] and (arg < 0 or Q[s, a] > best):
-                best = Q[s, a]
-                arg = a
-        pi[s] = arg
+        if not m.terminal[s]:
+            pi[s] = greedy_action(m, Q, s)
+    return pi
+
+
+@_jit
+def available_start(m, pi0):
+    """A copy of ``pi0`` whose entries that are not an available action of their
+    (non-terminal) state are the state's first available action: policy iteration's start."""
+    S, A = m.action_mask.shape
+    pi = pi0.copy()
+    for s in range(S):
+        if not m.terminal[s] and (pi[s] < 0 or pi[s] >= A or not m.action_mask[s, pi[s]]):
+            for a in range(A):
+                if m.action_mask[s, a]:
+                    pi[s] = a
+                    break
     return pi
 
 
@@ -274,13 +297,7 @@ def state_values(m, pi, psi):
 @_jit
 def _policy_iteration(m, w, pi0, X0, settings):
     S, A, K = m.features.shape
-    pi = pi0.copy()
-    for s in range(S):
-        if not m.terminal[s] and (pi[s] < 0 or pi[s] >= A or not m.action_mask[s, pi[s]]):
-            for a in range(A):
-                if m.action_mask[s, a]:
-                    pi[s] = a
-                    break
+    pi = available_start(m, pi0)
     X = X0
     psi = np.zeros((S, A, K))
     Q = np.zeros((S, A))
@@ -463,13 +480,7 @@ def memo_evaluate(m, pi, settings, meta, mpsi):
 def _memo_policy_iteration(m, w, pi0, settings, meta, mpsi):
     # _policy_iteration and _canonical of a dense world, each evaluation through the memo
     S, A, K = m.features.shape
-    pi = pi0.copy()
-    for s in range(S):
-        if not m.terminal[s] and (pi[s] < 0 or pi[s] >= A or not m.action_mask[s, pi[s]]):
-            for a in range(A):
-                if m.action_mask[s, a]:
-                    pi[s] = a
-                    break
+    pi = available_start(m, pi0)
     psi = np.zeros((S, A, K))
     Q = np.zeros((S, A))
     steps = 0
