@@ -7,6 +7,7 @@
 import os
 from types import MappingProxyType
 
+import numpy as np
 import pytest
 
 # Sampling tests run on 2 cores; keep BLAS from oversubscribing them.
@@ -72,3 +73,22 @@ def no_compilation(monkeypatch):
 
     monkeypatch.setattr(FunctionMaker, "__init__", boom)
     monkeypatch.setattr(OptimalQ, "make_node", boom)
+
+
+@pytest.fixture(scope="session")
+def small_timed_graph():
+    """A time-expanded graph of a 10 x 10 m scene with one walker (60 vertices): many small
+    strongly connected components, for the component planner's tests (planning and ops)."""
+    from pm_birl.worlds.navigation import People, Scene, SocialForceModel, build_navigation_graph
+    from pm_birl.worlds.navigation.timed import build_timed_graph
+
+    scene = Scene(
+        (10.0, 10.0),
+        (1.0, 5.0, 0.0),
+        (9.0, 5.0),
+        people=People(np.array([[5.0, 0.5]]), np.array([np.pi / 2]), np.array([0.7])),
+        feature_names=("social", "goal_deviation", "time"),
+        crowd=SocialForceModel(),
+    )
+    nav = build_navigation_graph(scene, rng=0, max_vertices=60, n_initial=40, progressbar=False)
+    return build_timed_graph(nav)

@@ -85,23 +85,6 @@ def layered():
     return mdp
 
 
-@pytest.fixture(scope="module")
-def timed():
-    from pm_birl.worlds.navigation import People, Scene, SocialForceModel, build_navigation_graph
-    from pm_birl.worlds.navigation.timed import build_timed_graph
-
-    scene = Scene(
-        (10.0, 10.0),
-        (1.0, 5.0, 0.0),
-        (9.0, 5.0),
-        people=People(np.array([[5.0, 0.5]]), np.array([np.pi / 2]), np.array([0.7])),
-        feature_names=("social", "goal_deviation", "time"),
-        crowd=SocialForceModel(),
-    )
-    nav = build_navigation_graph(scene, rng=0, max_vertices=60, n_initial=40, progressbar=False)
-    return build_timed_graph(nav)
-
-
 def test_op_equals_policy_iteration_and_the_cache_hits(layered):
     f = _symbolic_fn(layered.discount)
     fu = _symbolic_fn(layered.discount, cache=False)
@@ -169,8 +152,8 @@ def test_threads_sharing_one_compiled_function_on_the_scc_path(layered):
             np.testing.assert_array_equal(psi, psiu, err_msg=f"thread {t}")
 
 
-def test_op_on_a_timed_graph_equals_policy_iteration(timed):
-    mdp = timed.mdp
+def test_op_on_a_timed_graph_equals_policy_iteration(small_timed_graph):
+    mdp = small_timed_graph.mdp
     f = _symbolic_fn(mdp.discount)
     rng = np.random.default_rng(44)
     clear_cache()
@@ -198,10 +181,10 @@ def _tie_free(mdp, n, *, rng, margin=1e-3, negative=False):
     return out
 
 
-def test_verify_grad_on_a_timed_graph_at_non_square_sizes(timed):
+def test_verify_grad_on_a_timed_graph_at_non_square_sizes(small_timed_graph):
     """S, A and K all differ; the gradient is psi's contraction, checked by finite
     differences at points away from ties (no policy changes within the steps)."""
-    mdp = timed.mdp
+    mdp = small_timed_graph.mdp
     S, A, K = mdp.features.shape
     assert len({S, A, K}) == 3
     C = np.random.default_rng(45).normal(size=(S, A))
@@ -230,16 +213,21 @@ def test_verify_grad_on_a_layered_world(layered):
 
 
 @pytest.mark.slow  # about 3 min on 2 loaded cores (two nutpie compiles, uncached chains)
-def test_nutpie_chains_with_and_without_cache_draw_identical_samples(timed, sample_kw):
+def test_nutpie_chains_with_and_without_cache_draw_identical_samples(small_timed_graph, sample_kw):
     """nutpie's 4 chains as threads on 2 cores, on the timed graph (the SCC path); the
     fast check of the same threading is the shared-function test above."""
     w_true = np.array([-3.0, -0.1, -0.1])
     demos = pm_birl.demonstrate(
-        timed.world, w_true, beta=5.0, n_trajectories=5, horizon=timed.n_slices, rng=47
+        small_timed_graph.world,
+        w_true,
+        beta=5.0,
+        n_trajectories=5,
+        horizon=small_timed_graph.n_slices,
+        rng=47,
     )
     draws = {}
     for cache in (True, False):
-        model = pm_birl.boltzmann_model(timed.world, demos, beta=5.0, cache=cache)
+        model = pm_birl.boltzmann_model(small_timed_graph.world, demos, beta=5.0, cache=cache)
         fn = model.compile_logp()
         ops = {n.op.cache for n in fn.f.maker.fgraph.apply_nodes if isinstance(n.op, OptimalQ)}
         assert ops == {cache}
@@ -253,9 +241,9 @@ def test_nutpie_chains_with_and_without_cache_draw_identical_samples(timed, samp
     np.testing.assert_allclose(draws[True], draws[False], rtol=1e-8, atol=0)
 
 
-def test_pytensor_function_of_the_timed_world_as_constants(timed):
+def test_pytensor_function_of_the_timed_world_as_constants(small_timed_graph):
     """The Op with the world as constants (as models embed it): values equal the arrays'."""
     w = pt.vector("w")
-    fn = pytensor.function([w], optimal_q(w, timed.mdp))
+    fn = pytensor.function([w], optimal_q(w, small_timed_graph.mdp))
     w0 = np.array([-1.0, -0.2, -0.4])
-    _close(fn(w0), _whole(timed.mdp, w0)[0])
+    _close(fn(w0), _whole(small_timed_graph.mdp, w0)[0])

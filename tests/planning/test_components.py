@@ -281,25 +281,8 @@ def test_small_worlds_keep_the_dense_path():
 
 
 # --- a time-expanded graph -----------------------------------------------------------------
-@pytest.fixture(scope="module")
-def timed():
-    from pm_birl.worlds.navigation import People, Scene, SocialForceModel, build_navigation_graph
-    from pm_birl.worlds.navigation.timed import build_timed_graph
-
-    scene = Scene(
-        (10.0, 10.0),
-        (1.0, 5.0, 0.0),
-        (9.0, 5.0),
-        people=People(np.array([[5.0, 0.5]]), np.array([np.pi / 2]), np.array([0.7])),
-        feature_names=("social", "goal_deviation", "time"),
-        crowd=SocialForceModel(),
-    )
-    nav = build_navigation_graph(scene, rng=0, max_vertices=60, n_initial=40, progressbar=False)
-    return build_timed_graph(nav)
-
-
-def test_timed_graph_is_many_components_and_equals_policy_iteration(timed):
-    mdp = timed.mdp
+def test_timed_graph_is_many_components_and_equals_policy_iteration(small_timed_graph):
+    mdp = small_timed_graph.mdp
     assert mdp.n_states > planning.DENSE_MAX_STATES
     cond = components.condensation(mdp.arrays)
     sizes = np.diff(cond[2])
@@ -307,8 +290,8 @@ def test_timed_graph_is_many_components_and_equals_policy_iteration(timed):
     cyc_states = np.concatenate(
         [cond[1][cond[2][c] : cond[2][c + 1]] for c in np.flatnonzero(cond[3])]
     )
-    assert (cyc_states // timed.n_vertices == timed.n_slices - 1).all()
-    assert sizes.max() <= timed.n_vertices
+    assert (cyc_states // small_timed_graph.n_vertices == small_timed_graph.n_slices - 1).all()
+    assert sizes.max() <= small_timed_graph.n_vertices
     assert components.use_components(cond[2], mdp.n_states, planning.DENSE_MAX_STATES)
     rng = np.random.default_rng(11)
     st = _settings()
@@ -316,5 +299,5 @@ def test_timed_graph_is_many_components_and_equals_policy_iteration(timed):
         w = -np.abs(rng.normal(size=mdp.n_features))
         _assert_same(components.solve_components(mdp.arrays, w, cond, st), _whole(mdp, w, st))
     w = np.array([-3.0, -0.1, -0.1])
-    res = planning.policy_iteration(timed, w, tol=1e-12)
+    res = planning.policy_iteration(small_timed_graph, w, tol=1e-12)
     _assert_same((res.policy, res.psi, res.Q), _whole(mdp, w, st))
